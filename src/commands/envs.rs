@@ -1,0 +1,189 @@
+//! `genflow envs list | check | rollout`.
+
+use anyhow::{bail, Context, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+
+use super::{emit, progress};
+use crate::config::parse_yaml;
+use crate::env::Env;
+use crate::io::{read_npy_f64, Npz};
+use crate::robots::RobotKind;
+use crate::tasks::{self, ExpertNoise, Init};
+
+#[derive(Serialize)]
+struct TaskRow {
+    task: &'static str,
+    robot: &'static str,
+    domain: &'static str,
+    description: &'static str,
+}
+
+pub fn list(json: bool) -> Result<()> {
+    let rows: Vec<TaskRow> = tasks::registry()
+        .iter()
+        .flat_map(|t| {
+            t.robots.iter().map(move |r| TaskRow { task: t.name, robot: r.name(), domain: t.domain.name(), description: t.description })
+        })
+        .collect();
+    if json {
+        println!("{}", serde_json::to_string(&rows)?);
+        return Ok(());
+    }
+    println!("{:<14} {:<7} {:<12} description", "task", "robot", "domain");
+    for r in &rows {
+        println!("{:<14} {:<7} {:<12} {}", r.task, r.robot, r.domain, r.description);
+    }
+    Ok(())
+}
+
+/// Which policy `envs check` runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Policy {
+    Expert,
+    Random,
+}
+
+#[derive(Serialize)]
+pub struct CheckSummary {
+    pub task: String,
+    pub robot: String,
+    pub policy: Policy,
+    pub episodes: usize,
+    pub seed: u64,
+    pub success_rate: f64,
+    pub mean_length: f64,
+    pub env_steps_per_s: f64,
+    pub physics_steps_per_s: f64,
+}
+
+/// Runs `episodes` episodes of `policy` and measures success and speed.
+pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: Policy, noise: ExpertNoise, json: bool) -> Result<CheckSummary> {
+    let mut env = Env::new(task, robot)?;
+    let (low, high) = env.robot().action_bounds();
+    let bar = progress(episodes as u64, "episodes");
+    let (mut successes, mut steps, mut physics) = (0usize, 0usize, 0usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED);
+    let start = Instant::now();
+    for ep in 0..episodes {
+        let ep_seed = seed.wrapping_add(ep as u64);
+        env.reset(ep_seed)?;
+        let t0 = env.world().time();
+        let mut expert = env.expert(noise, ep_seed);
+        loop {
+            let action: Vec<f64> = match policy {
+                Policy::Expert => env.expert_action(expert.as_mut()),
+                Policy::Random => low.iter().zip(&high).map(|(l, h)| rng.random_range(*l..=*h)).collect(),
+            };
+            let info = env.step(&action)?;
+            if info.done {
+                successes += info.phase.success as usize;
+                break;
+            }
+        }
+        steps += env.steps();
+        physics += ((env.world().time() - t0) / env.world().timestep()).round() as usize;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64().max(1e-9);
+    let summary = CheckSummary {
+        task: task.to_string(),
+        robot: robot.name().to_string(),
+        policy,
+        episodes,
+        seed,
+        success_rate: successes as f64 / episodes as f64,
+        mean_length: steps as f64 / episodes as f64,
+        env_steps_per_s: steps as f64 / secs,
+        physics_steps_per_s: physics as f64 / secs,
+    };
+    emit(&summary, json, |s| {
+        format!(
+            "{} on {} ({:?} policy, {} episodes, seed {}): success {:.1}%, mean length {:.1} steps, {:.0} env steps/s, {:.0} physics steps/s",
+            s.task, s.robot, s.policy, s.episodes, s.seed, 100.0 * s.success_rate, s.mean_length, s.env_steps_per_s, s.physics_steps_per_s
+        )
+    })?;
+    Ok(summary)
+}
+
+/// Where a rollout starts.
+pub enum Start<'a> {
+    Seed(u64),
+    InitFile(&'a Path),
+}
+
+/// Replays an action sequence (`.npy`, shape [T, action_dim]) and dumps
+/// every step's robot state, object poses and success flag to `.npz`.
+pub fn rollout(task: &str, robot: RobotKind, start: Start, actions: &Path, dump: &Path, json: bool) -> Result<()> {
+    let mut env = Env::new(task, robot)?;
+    let (values, shape) = read_npy_f64(actions)?;
+    let dim = env.robot().action_dim();
+    if shape.len() != 2 || shape[1] != dim {
+        bail!("{}: expected actions of shape [T, {dim}] for {robot}, got {shape:?}", actions.display());
+    }
+    match start {
+        Start::Seed(s) => {
+            env.reset(s)?;
+        }
+        Start::InitFile(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            let init: Init = parse_yaml(&text, &p.display().to_string())?;
+            let expected = env.task().sample_init(&mut ChaCha8Rng::seed_from_u64(0));
+            for name in init.positions.keys() {
+                if !expected.positions.contains_key(name) {
+                    let known: Vec<_> = expected.positions.keys().cloned().collect();
+                    bail!("{}: positions.{name}: not a position of {task} (expected: {})", p.display(), known.join(", "));
+                }
+            }
+            env.reset_to(&init).with_context(|| format!("{}", p.display()))?;
+        }
+    }
+    let t = shape[0];
+    let nq = env.world().model().ffi().nq as usize;
+    let (mut qpos, mut proprio, mut ee, mut objects, mut success, mut subgoal, mut d_grip) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut record = |env: &Env| {
+        let phase = env.phase();
+        qpos.extend_from_slice(env.world().data().qpos());
+        proprio.extend(env.robot().proprio(env.world()));
+        ee.extend(env.robot().ee_pose(env.world()).position.iter());
+        for p in env.task().object_poses(env.world()) {
+            objects.extend(p);
+        }
+        success.push(phase.success);
+        subgoal.push(phase.subgoal);
+        d_grip.push(phase.d_grip);
+    };
+    record(&env);
+    for step in values.chunks(dim) {
+        env.step(step)?;
+        record(&env);
+    }
+    let nobj = env.task().object_bodies().len();
+    let np = env.robot().proprio(env.world()).len();
+    let mut npz = Npz::new();
+    npz.f64("actions", &[t, dim], values.clone())
+        .f64("qpos", &[t + 1, nq], qpos)
+        .f64("proprio", &[t + 1, np], proprio)
+        .f64("ee_pos", &[t + 1, 3], ee)
+        .f64("object_poses", &[t + 1, nobj, 7], objects)
+        .bool("success", &[t + 1], success.clone())
+        .bool("subgoal", &[t + 1], subgoal)
+        .f64("d_grip", &[t + 1], d_grip);
+    npz.save(dump)?;
+    #[derive(Serialize)]
+    struct Out<'a> {
+        task: &'a str,
+        robot: &'a str,
+        steps: usize,
+        success: bool,
+        dump: String,
+    }
+    let out = Out { task, robot: robot.name(), steps: t, success: *success.last().unwrap_or(&false), dump: dump.display().to_string() };
+    emit(&out, json, |o| format!("replayed {} actions of {} on {}: success {}; states in {}", o.steps, o.task, o.robot, o.success, o.dump))
+}

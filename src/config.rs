@@ -1,0 +1,73 @@
+//! Configuration files (`configs/*.yaml`): serde structs that reject unknown
+//! keys. Errors name the file, the key and what was expected. The
+//! quickstart config is embedded, so commands run without any file.
+
+use anyhow::{anyhow, Context, Result};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The quickstart configuration, built into the binary.
+pub const QUICKSTART: &str = include_str!("../configs/quickstart.yaml");
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Seed of everything random.
+    pub seed: u64,
+    pub envs: EnvsConfig,
+}
+
+/// Defaults for the `envs` and `render` commands.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvsConfig {
+    /// Task and robot when the command line names none.
+    pub task: String,
+    pub robot: crate::robots::RobotKind,
+    /// Episodes of `envs check`.
+    pub episodes: usize,
+    /// Image size (square) of renders and GIFs.
+    pub size: usize,
+    /// Scripted-expert noise: std of the per-step translation noise (m)
+    /// and the largest per-episode target offset (m).
+    pub expert_noise_std: f64,
+    pub expert_noise_offset: f64,
+}
+
+impl Config {
+    pub fn quickstart() -> Self {
+        parse_yaml(QUICKSTART, "configs/quickstart.yaml (embedded)").expect("the embedded quickstart config parses")
+    }
+
+    /// Loads `path`, or the embedded quickstart config when `None`.
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        let Some(path) = path else { return Ok(Self::quickstart()) };
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config file {}", path.display()))?;
+        let cfg: Self = parse_yaml(&text, &path.display().to_string())?;
+        cfg.validate().with_context(|| format!("invalid config {}", path.display()))?;
+        Ok(cfg)
+    }
+
+    fn validate(&self) -> Result<()> {
+        let e = &self.envs;
+        if crate::tasks::find(&e.task).is_none() {
+            return Err(anyhow!("envs.task: unknown task '{}'", e.task));
+        }
+        if e.episodes == 0 {
+            return Err(anyhow!("envs.episodes: expected at least 1, got 0"));
+        }
+        if !(16..=640).contains(&e.size) {
+            return Err(anyhow!("envs.size: expected 16..=640 pixels, got {}", e.size));
+        }
+        if !(e.expert_noise_std >= 0.0 && e.expert_noise_offset >= 0.0) {
+            return Err(anyhow!("envs.expert_noise_*: expected non-negative numbers"));
+        }
+        Ok(())
+    }
+}
+
+/// Parses YAML into `T`; errors carry the file name and the key path.
+pub fn parse_yaml<T: DeserializeOwned>(text: &str, file: &str) -> Result<T> {
+    serde_saphyr::from_str::<T>(text).map_err(|e| anyhow!("{file}: {e}"))
+}

@@ -1,0 +1,141 @@
+//! An environment: one task on one robot, seen from the task's camera.
+//! `reset` draws an initial condition from a seed; `step` applies one
+//! action for one control period and reports the phase signals.
+
+use anyhow::{bail, Context, Result};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::robots::{Robot, RobotKind, Sawyer, SawyerLimits, Sphere, Ur5};
+use crate::sim::{Camera, Frame, Renderer, Segmentation, World};
+use crate::tasks::{self, Expert, ExpertNoise, Init, Phase, Task, TaskSpec};
+
+/// What one step reports.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepInfo {
+    pub phase: Phase,
+    /// The episode is over: success or the step limit.
+    pub done: bool,
+}
+
+pub struct Env {
+    world: World,
+    robot: Box<dyn Robot>,
+    task: Box<dyn Task>,
+    camera: usize,
+    steps: usize,
+    init: Init,
+}
+
+impl Env {
+    pub fn new(task: &str, robot: RobotKind) -> Result<Self> {
+        let spec = find_task(task)?;
+        if !spec.robots.contains(&robot) {
+            let names: Vec<_> = spec.robots.iter().map(|r| r.name()).collect();
+            bail!("task '{task}' has no '{robot}' version (it runs on: {})", names.join(", "));
+        }
+        let mut world = World::from_file((spec.scene)(robot))?;
+        let robot: Box<dyn Robot> = match robot {
+            RobotKind::Sphere => Box::new(Sphere::new(&world)?),
+            RobotKind::Ur5 => Box::new(Ur5::new(&world)?),
+            RobotKind::Sawyer => Box::new(Sawyer::new(&mut world, SawyerLimits::default())?),
+        };
+        let task = (spec.build)(&world, robot.kind())?;
+        let camera = world.camera_id(task.camera())?;
+        Ok(Self { world, robot, task, camera, steps: 0, init: Init::default() })
+    }
+
+    pub fn spec(&self) -> &'static TaskSpec {
+        self.task.spec()
+    }
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+    pub fn robot(&self) -> &dyn Robot {
+        self.robot.as_ref()
+    }
+    pub fn task(&self) -> &dyn Task {
+        self.task.as_ref()
+    }
+    pub fn camera_id(&self) -> usize {
+        self.camera
+    }
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+    pub fn init(&self) -> &Init {
+        &self.init
+    }
+    pub fn max_steps(&self) -> usize {
+        self.task.spec().max_steps
+    }
+
+    /// Resets to an initial condition drawn with `seed`.
+    pub fn reset(&mut self, seed: u64) -> Result<Phase> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let init = self.task.sample_init(&mut rng);
+        self.reset_to(&init)
+    }
+
+    /// Resets to an explicit initial condition.
+    pub fn reset_to(&mut self, init: &Init) -> Result<Phase> {
+        self.world.reset();
+        self.task.apply_init(&mut self.world, init).context("initial condition")?;
+        let start = self.task.ee_start();
+        self.robot.reset(&mut self.world, start)?;
+        self.world.forward();
+        self.steps = 0;
+        self.init = init.clone();
+        Ok(self.phase())
+    }
+
+    pub fn step(&mut self, action: &[f64]) -> Result<StepInfo> {
+        self.robot.apply_action(&mut self.world, action)?;
+        self.world.forward();
+        self.steps += 1;
+        let phase = self.phase();
+        Ok(StepInfo { phase, done: phase.success || self.steps >= self.max_steps() })
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.task.phase(&self.world, self.robot.as_ref())
+    }
+
+    /// The task's scripted expert for this robot.
+    pub fn expert(&self, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
+        self.task.expert(self.robot.kind(), noise, seed)
+    }
+
+    /// The next action of `expert` in the current state.
+    pub fn expert_action(&self, expert: &mut dyn Expert) -> Vec<f64> {
+        expert.act(&self.world, self.robot.as_ref())
+    }
+
+    /// A renderer for this scene at `size` x `size` pixels.
+    pub fn renderer(&self, size: usize) -> Result<Renderer> {
+        Ok(Renderer::new(&self.world, size, size)?)
+    }
+
+    pub fn render(&mut self, renderer: &mut Renderer, with_depth: bool) -> Result<Frame> {
+        Ok(renderer.render(&mut self.world, self.camera, with_depth)?)
+    }
+
+    pub fn segment(&mut self, renderer: &mut Renderer) -> Result<Segmentation> {
+        Ok(renderer.segment(&mut self.world, self.camera)?)
+    }
+
+    /// The task camera's model at a renderer's resolution.
+    pub fn camera(&self, width: usize, height: usize) -> Camera {
+        Camera::of(&self.world, self.camera, width, height)
+    }
+}
+
+pub fn find_task(name: &str) -> Result<&'static TaskSpec> {
+    tasks::find(name).with_context(|| {
+        let names: Vec<_> = tasks::registry().iter().map(|t| t.name).collect();
+        format!("unknown task '{name}' (known: {})", names.join(", "))
+    })
+}

@@ -1,0 +1,9 @@
+//! Files: atomic writes, numpy `.npy`/`.npz` arrays, animated GIFs.
+
+mod atomic;
+mod gif;
+mod npz;
+
+pub use atomic::{write_atomic, AtomicFile};
+pub use gif::write_gif;
+pub use npz::{read_npy_f64, Npz, NpzReader};

@@ -1,0 +1,150 @@
+//! numpy arrays on disk: `.npz` archives written atomically (each array is
+//! `np.load`-able), and readers that name the file and array in errors.
+
+use anyhow::{anyhow, bail, Context, Result};
+use npyz::npz::NpzArchive;
+use npyz::WriterBuilder;
+use std::path::{Path, PathBuf};
+
+use super::AtomicFile;
+
+/// An `.npz` archive under construction: add arrays, then `save`.
+#[derive(Default)]
+pub struct Npz {
+    arrays: Vec<(String, Vec<u64>, Data)>,
+}
+
+enum Data {
+    F64(Vec<f64>),
+    F32(Vec<f32>),
+    U8(Vec<u8>),
+    I64(Vec<i64>),
+    Bool(Vec<bool>),
+}
+
+impl Npz {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    fn push(&mut self, name: &str, shape: &[usize], len: usize, data: Data) -> &mut Self {
+        assert_eq!(shape.iter().product::<usize>(), len, "array '{name}': shape {shape:?} does not match {len} values");
+        self.arrays.push((name.to_string(), shape.iter().map(|&s| s as u64).collect(), data));
+        self
+    }
+    pub fn f64(&mut self, name: &str, shape: &[usize], v: Vec<f64>) -> &mut Self {
+        let n = v.len();
+        self.push(name, shape, n, Data::F64(v))
+    }
+    pub fn f32(&mut self, name: &str, shape: &[usize], v: Vec<f32>) -> &mut Self {
+        let n = v.len();
+        self.push(name, shape, n, Data::F32(v))
+    }
+    pub fn u8(&mut self, name: &str, shape: &[usize], v: Vec<u8>) -> &mut Self {
+        let n = v.len();
+        self.push(name, shape, n, Data::U8(v))
+    }
+    pub fn i64(&mut self, name: &str, shape: &[usize], v: Vec<i64>) -> &mut Self {
+        let n = v.len();
+        self.push(name, shape, n, Data::I64(v))
+    }
+    pub fn bool(&mut self, name: &str, shape: &[usize], v: Vec<bool>) -> &mut Self {
+        let n = v.len();
+        self.push(name, shape, n, Data::Bool(v))
+    }
+
+    /// Writes the archive to `path` atomically (deflate-compressed).
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        let mut out = AtomicFile::create(path)?;
+        {
+            let mut zip = npyz::npz::NpzWriter::new(std::io::BufWriter::new(out.file()));
+            let opts = || npyz::zip::write::FileOptions::default().compression_method(npyz::zip::CompressionMethod::Deflated);
+            let err = |e: std::io::Error| anyhow!("cannot write {}: {e}", path.display());
+            for (name, shape, data) in &self.arrays {
+                macro_rules! put {
+                    ($t:ty, $v:expr) => {{
+                        let mut w = zip.array::<$t>(name, opts()).map_err(err)?.default_dtype().shape(shape).begin_nd().map_err(err)?;
+                        w.extend($v.iter().cloned()).map_err(err)?;
+                        w.finish().map_err(err)?;
+                    }};
+                }
+                match data {
+                    Data::F64(v) => put!(f64, v),
+                    Data::F32(v) => put!(f32, v),
+                    Data::U8(v) => put!(u8, v),
+                    Data::I64(v) => put!(i64, v),
+                    Data::Bool(v) => put!(bool, v),
+                }
+            }
+            zip.zip_writer().finish().map_err(|e| anyhow!("cannot write {}: {e}", path.display()))?;
+        }
+        out.commit()
+    }
+}
+
+/// Reads arrays from an `.npz` file, checking names and shapes.
+pub struct NpzReader {
+    path: PathBuf,
+    archive: NpzArchive<std::io::BufReader<std::fs::File>>,
+}
+
+impl NpzReader {
+    pub fn open(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref().to_path_buf();
+        let archive = NpzArchive::open(&path).with_context(|| format!("cannot open {} as .npz", path.display()))?;
+        Ok(Self { path, archive })
+    }
+
+    pub fn names(&self) -> Vec<String> {
+        self.archive.array_names().map(String::from).collect()
+    }
+
+    /// Array `name` as f64 values (converted from its stored type) and its shape.
+    pub fn f64(&mut self, name: &str) -> Result<(Vec<f64>, Vec<usize>)> {
+        let path = self.path.display().to_string();
+        let npy = self
+            .archive
+            .by_name(name)
+            .with_context(|| format!("{path}: cannot read array '{name}' (truncated or corrupt file?)"))?
+            .ok_or_else(|| anyhow!("{path}: has no array '{name}'"))?;
+        npy_to_f64(npy, &format!("{path}: array '{name}'"))
+    }
+
+    /// Like `f64`, but fails unless the shape is `expected` (use 0 for any size).
+    pub fn f64_shaped(&mut self, name: &str, expected: &[usize]) -> Result<Vec<f64>> {
+        let (v, shape) = self.f64(name)?;
+        let ok = shape.len() == expected.len() && shape.iter().zip(expected).all(|(s, e)| *e == 0 || s == e);
+        if !ok {
+            bail!("{}: array '{name}' has shape {shape:?}, expected {expected:?} (0 = any)", self.path.display());
+        }
+        Ok(v)
+    }
+}
+
+fn npy_to_f64<R: std::io::Read>(npy: npyz::NpyFile<R>, what: &str) -> Result<(Vec<f64>, Vec<usize>)> {
+    let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
+    let dtype = npy.dtype();
+    let npyz::DType::Plain(ts) = &dtype else { bail!("{what}: structured arrays are not supported") };
+    let values: Vec<f64> = match (ts.type_char(), ts.size_field()) {
+        (npyz::TypeChar::Float, 8) => npy.into_vec::<f64>()?,
+        (npyz::TypeChar::Float, 4) => npy.into_vec::<f32>()?.into_iter().map(f64::from).collect(),
+        (npyz::TypeChar::Int, 8) => npy.into_vec::<i64>()?.into_iter().map(|v| v as f64).collect(),
+        (npyz::TypeChar::Int, 4) => npy.into_vec::<i32>()?.into_iter().map(f64::from).collect(),
+        (npyz::TypeChar::Uint, 1) => npy.into_vec::<u8>()?.into_iter().map(f64::from).collect(),
+        (npyz::TypeChar::Bool, 1) => npy.into_vec::<bool>()?.into_iter().map(|b| b as u8 as f64).collect(),
+        _ => bail!("{what}: unsupported dtype {}", dtype.descr()),
+    };
+    let n: usize = shape.iter().product();
+    if values.len() != n {
+        bail!("{what}: holds {} values, its shape {shape:?} says {n} (truncated?)", values.len());
+    }
+    Ok((values, shape))
+}
+
+/// Reads a `.npy` file as f64 values and shape; errors name the file.
+pub fn read_npy_f64(path: impl AsRef<Path>) -> Result<(Vec<f64>, Vec<usize>)> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let npy = npyz::NpyFile::new(&bytes[..]).with_context(|| format!("{} is not a .npy file", path.display()))?;
+    npy_to_f64(npy, &path.display().to_string())
+}

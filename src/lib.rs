@@ -1,0 +1,11 @@
+//! genflow: GenFlowRL in Rust. Visual reinforcement learning with rewards
+//! shaped by generated object-centric flow, from MuJoCo data collection to
+//! policy evaluation.
+
+pub mod commands;
+pub mod config;
+pub mod env;
+pub mod io;
+pub mod robots;
+pub mod sim;
+pub mod tasks;

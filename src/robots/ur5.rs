@@ -1,0 +1,255 @@
+//! The UR5 with a parallel-jaw gripper: joint position actuators; actions
+//! are end-effector displacements (xyz + rotation vector) and a gripper
+//! command, interpolated over the control period and turned into joint
+//! targets by damped least-squares IK.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::{clip_action, subtree, EeCommand, IkSolver, Pose, Robot, RobotKind};
+use crate::sim::{SimError, World};
+
+pub const JOINTS: [&str; 6] =
+    ["ur5_shoulder_pan", "ur5_shoulder_lift", "ur5_elbow", "ur5_wrist_1", "ur5_wrist_2", "ur5_wrist_3"];
+/// Home configuration: tool centre point at about (0.45, 0, 0.25), pointing down.
+pub const HOME: [f64; 6] = [0.0, -1.9, 1.9, -1.571, -1.571, 0.0];
+/// Largest tool displacement per control period (action 1.0), metres.
+pub const MAX_TRANSLATION: f64 = 0.03;
+/// Largest tool rotation per control period (action 1.0), radians.
+pub const MAX_ROTATION: f64 = 0.15;
+/// Control period, seconds (Im2Flow2Act interpolates each action over 0.1 s).
+pub const CONTROL_PERIOD: f64 = 0.1;
+/// IK solves per control period along the interpolated path.
+const WAYPOINTS: usize = 5;
+/// Box the commanded tool position stays in (world frame).
+const WORKSPACE_LOW: [f64; 3] = [0.15, -0.55, -0.01];
+const WORKSPACE_HIGH: [f64; 3] = [0.95, 0.55, 0.6];
+
+pub struct Ur5 {
+    ik: IkSolver,
+    qpos: [usize; 6],
+    actuators: [usize; 6],
+    gripper: usize,
+    gripper_range: [f64; 2],
+    fingers: [usize; 2],
+    finger_qpos: [usize; 2],
+    finger_travel: f64,
+    pads: Vec<usize>,
+    bodies: Vec<usize>,
+    /// Commanded tool pose and joint targets.
+    target: Pose,
+    q_target: Vec<f64>,
+    close: bool,
+}
+
+impl Ur5 {
+    pub fn new(world: &World) -> Result<Self, SimError> {
+        let ik = IkSolver::new(world, "ur5_tcp", &JOINTS)?;
+        let mut qpos = [0; 6];
+        let mut actuators = [0; 6];
+        for (i, name) in JOINTS.iter().enumerate() {
+            qpos[i] = world.joint_qpos_addr(world.joint_id(name)?);
+            actuators[i] = world.actuator_id(&format!("{name}_act"))?;
+        }
+        let gripper = world.actuator_id("ur5_gripper_act")?;
+        let r = world.model().actuator_ctrlrange()[gripper];
+        let fingers = [world.body_id("ur5_left_finger")?, world.body_id("ur5_right_finger")?];
+        let lj = world.joint_id("ur5_left_finger_joint")?;
+        let rj = world.joint_id("ur5_right_finger_joint")?;
+        let travel = world.model().jnt_range()[lj];
+        let pads = world
+            .model()
+            .geom_bodyid()
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| fingers.contains(&(**b as usize)))
+            .map(|(g, _)| g)
+            .collect();
+        let base = world.body_id("ur5_base")?;
+        Ok(Self {
+            ik,
+            qpos,
+            actuators,
+            gripper,
+            gripper_range: [r[0], r[1]],
+            fingers,
+            finger_qpos: [world.joint_qpos_addr(lj), world.joint_qpos_addr(rj)],
+            finger_travel: (travel[1] - travel[0]).abs().max(1e-6),
+            pads,
+            bodies: subtree(world, base),
+            target: Pose { position: Vector3::zeros(), rotation: UnitQuaternion::identity() },
+            q_target: HOME.to_vec(),
+            close: false,
+        })
+    }
+
+    pub fn ik(&self) -> &IkSolver {
+        &self.ik
+    }
+
+    fn set_joints(&self, world: &mut World, q: &[f64]) {
+        let d = world.data_mut();
+        for i in 0..6 {
+            d.qpos_mut()[self.qpos[i]] = q[i];
+            d.ctrl_mut()[self.actuators[i]] = q[i];
+        }
+    }
+
+    fn gripper_ctrl(&self) -> f64 {
+        // ctrlrange low = open, high = closed.
+        if self.close { self.gripper_range[1] } else { self.gripper_range[0] }
+    }
+
+    fn finger_contacts(&self, world: &World, body: usize) -> [bool; 2] {
+        let mut hit = [false; 2];
+        for c in world.contacts() {
+            let (g1, g2) = (c.geom[0], c.geom[1]);
+            for (a, b) in [(g1, g2), (g2, g1)] {
+                if a < 0 || b < 0 || !self.pads.contains(&(a as usize)) || world.geom_body(b as usize) != body {
+                    continue;
+                }
+                let finger = world.geom_body(a as usize);
+                if finger == self.fingers[0] {
+                    hit[0] = true;
+                } else if finger == self.fingers[1] {
+                    hit[1] = true;
+                }
+            }
+        }
+        hit
+    }
+}
+
+impl Robot for Ur5 {
+    fn kind(&self) -> RobotKind {
+        RobotKind::Ur5
+    }
+    fn action_dim(&self) -> usize {
+        7
+    }
+    fn action_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (vec![-1.0; 7], vec![1.0; 7])
+    }
+    fn action_names(&self) -> Vec<&'static str> {
+        vec!["dx", "dy", "dz", "drx", "dry", "drz", "grip"]
+    }
+    fn control_period(&self, _world: &World) -> f64 {
+        CONTROL_PERIOD
+    }
+
+    fn reset(&mut self, world: &mut World, ee_start: Option<[f64; 3]>) -> Result<(), SimError> {
+        self.close = false;
+        self.set_joints(world, &HOME);
+        let mut q = HOME.to_vec();
+        let mut pose = self.ik.forward(world, &HOME);
+        if let Some(p) = ee_start {
+            pose.position = Vector3::from(p);
+            let sol = self.ik.solve(world, &HOME, &pose);
+            q = sol.q;
+        }
+        self.set_joints(world, &q);
+        let open = self.gripper_ctrl();
+        let d = world.data_mut();
+        d.ctrl_mut()[self.gripper] = open;
+        d.qvel_mut().fill(0.0);
+        world.forward();
+        self.target = self.ik.forward(world, &q);
+        self.q_target = q;
+        Ok(())
+    }
+
+    fn apply_action(&mut self, world: &mut World, action: &[f64]) -> Result<(), SimError> {
+        let (lo, hi) = self.action_bounds();
+        let a = clip_action(action, &lo, &hi)?;
+        let start = self.target;
+        let mut end_p = start.position + Vector3::new(a[0], a[1], a[2]) * MAX_TRANSLATION;
+        for i in 0..3 {
+            end_p[i] = end_p[i].clamp(WORKSPACE_LOW[i], WORKSPACE_HIGH[i]);
+        }
+        let turn = UnitQuaternion::from_scaled_axis(Vector3::new(a[3], a[4], a[5]) * MAX_ROTATION);
+        let end = Pose { position: end_p, rotation: turn * start.rotation };
+        self.close = a[6] > 0.0;
+        let grip = self.gripper_ctrl();
+        world.data_mut().ctrl_mut()[self.gripper] = grip;
+
+        let substeps = (CONTROL_PERIOD / world.timestep()).round().max(1.0) as usize;
+        let per_waypoint = (substeps / WAYPOINTS).max(1);
+        let mut done = 0;
+        for k in 1..=WAYPOINTS {
+            let f = k as f64 / WAYPOINTS as f64;
+            let waypoint = Pose {
+                position: start.position.lerp(&end.position, f),
+                rotation: start.rotation.slerp(&end.rotation, f),
+            };
+            let sol = self.ik.solve(world, &self.q_target, &waypoint);
+            self.q_target = sol.q;
+            for i in 0..6 {
+                world.data_mut().ctrl_mut()[self.actuators[i]] = self.q_target[i];
+            }
+            let n = if k == WAYPOINTS { substeps - done } else { per_waypoint };
+            world.step(n)?;
+            done += n;
+        }
+        // Where IK could not follow (limits, singularities), keep the command
+        // where the joint targets actually put the tool, so it cannot run away.
+        self.target = self.ik.forward(world, &self.q_target.clone());
+        Ok(())
+    }
+
+    fn proprio(&self, world: &World) -> Vec<f64> {
+        let q = world.data().qpos();
+        let mut out: Vec<f64> = self.qpos.iter().map(|&i| q[i]).collect();
+        let pose = self.ee_pose(world);
+        out.extend(pose.position.iter());
+        let r = pose.rotation.quaternion();
+        out.extend([r.w, r.i, r.j, r.k]);
+        out.push(self.gripper_opening(world));
+        out
+    }
+
+    fn ee_pose(&self, world: &World) -> Pose {
+        let m = nalgebra::Matrix3::from_row_slice(&world.site_mat(world.site_id("ur5_tcp").unwrap_or(0)));
+        Pose {
+            position: Vector3::from(world.site_pos(world.site_id("ur5_tcp").unwrap_or(0))),
+            rotation: UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m)),
+        }
+    }
+
+    fn gripper_opening(&self, world: &World) -> f64 {
+        let q = world.data().qpos();
+        let open = (q[self.finger_qpos[0]].abs() + q[self.finger_qpos[1]].abs()) / (2.0 * self.finger_travel);
+        open.clamp(0.0, 1.0)
+    }
+
+    fn touched_bodies(&self, world: &World) -> Vec<usize> {
+        let mut out: Vec<usize> = world
+            .contact_bodies()
+            .filter_map(|(a, b)| {
+                let inside = |x: i64| x >= 0 && self.bodies.contains(&(x as usize));
+                match (inside(a), inside(b)) {
+                    (true, false) if b >= 0 => Some(b as usize),
+                    (false, true) if a >= 0 => Some(a as usize),
+                    _ => None,
+                }
+            })
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// Both fingers touch the body while the gripper is closing.
+    fn is_grasping(&self, world: &World, body: usize) -> bool {
+        self.close && self.finger_contacts(world, body) == [true, true]
+    }
+
+    fn bodies(&self) -> &[usize] {
+        &self.bodies
+    }
+
+    fn action_for(&self, command: &EeCommand) -> Vec<f64> {
+        let mut a: Vec<f64> = command.translation.iter().map(|d| (d / MAX_TRANSLATION).clamp(-1.0, 1.0)).collect();
+        a.extend(command.rotation.iter().map(|r| (r / MAX_ROTATION).clamp(-1.0, 1.0)));
+        a.push(if command.close { 1.0 } else { -1.0 });
+        a
+    }
+}

@@ -1,0 +1,115 @@
+//! The tasks: scene, reset distribution, success, phase signals for the
+//! reward, text description and a scripted expert. One file per task;
+//! `registry()` lists them all.
+
+mod expert;
+mod pick_n_place;
+
+pub use expert::{Expert, ExpertNoise, Waypoint};
+
+use crate::robots::{Robot, RobotKind};
+use crate::sim::{SimError, World};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Domain {
+    Im2Flow2Act,
+    MetaWorld,
+    Genflow,
+}
+
+impl Domain {
+    pub fn name(self) -> &'static str {
+        match self {
+            Domain::Im2Flow2Act => "im2flow2act",
+            Domain::MetaWorld => "metaworld",
+            Domain::Genflow => "genflow",
+        }
+    }
+}
+
+/// The fixed facts of a task, and how to build it on a loaded scene.
+pub struct TaskSpec {
+    pub name: &'static str,
+    pub domain: Domain,
+    pub robots: &'static [RobotKind],
+    /// The text condition of the flow model.
+    pub description: &'static str,
+    /// Longest episode, in control steps.
+    pub max_steps: usize,
+    /// The MJCF scene of this task on `robot`.
+    pub scene: fn(RobotKind) -> PathBuf,
+    pub build: fn(&World, RobotKind) -> Result<Box<dyn Task>, SimError>,
+}
+
+/// All tasks genflow has, in a stable order.
+pub fn registry() -> &'static [TaskSpec] {
+    static TASKS: [TaskSpec; 1] = [pick_n_place::SPEC];
+    &TASKS
+}
+
+pub fn find(name: &str) -> Option<&'static TaskSpec> {
+    registry().iter().find(|t| t.name == name)
+}
+
+/// An initial condition: named object and goal positions (metres, world
+/// frame). Seeded resets draw one; `envs rollout --init` reads one from YAML.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Init {
+    pub positions: BTreeMap<String, [f64; 3]>,
+}
+
+impl Init {
+    pub fn get(&self, name: &str) -> Result<[f64; 3], SimError> {
+        self.positions.get(name).copied().ok_or_else(|| SimError::UnknownName { kind: "initial position", name: name.into() })
+    }
+}
+
+/// Signals the phase reward reads (TASKS.md): distance from the gripper
+/// to the grasp or contact point, whether the sub-goal (grasp or contact)
+/// holds, and whether the task is complete.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Phase {
+    pub d_grip: f64,
+    pub subgoal: bool,
+    pub success: bool,
+}
+
+pub trait Task: Send {
+    fn spec(&self) -> &'static TaskSpec;
+    /// Draws an initial condition from the task's reset distribution.
+    fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init;
+    /// Places objects and goals as `init` says (after `World::reset`).
+    fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError>;
+    /// Where the end effector starts, if the task fixes it.
+    fn ee_start(&self) -> Option<[f64; 3]>;
+    /// Bodies of the manipulated object(s): segmentation, boxes, keypoints.
+    fn object_bodies(&self) -> &[usize];
+    /// Poses of the task's objects (body position and quaternion).
+    fn object_poses(&self, world: &World) -> Vec<[f64; 7]> {
+        self.object_bodies()
+            .iter()
+            .map(|&b| {
+                let (p, q) = (world.body_pos(b), world.body_quat(b));
+                [p[0], p[1], p[2], q[0], q[1], q[2], q[3]]
+            })
+            .collect()
+    }
+    fn phase(&self, world: &World, robot: &dyn Robot) -> Phase;
+    /// A scripted expert for this task on this robot.
+    fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert>;
+    /// The camera the task is seen from.
+    fn camera(&self) -> &'static str {
+        "front"
+    }
+}
+
+/// Path of a file under the crate's `assets/` folder.
+pub fn asset(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets").join(rel)
+}

@@ -1,0 +1,272 @@
+//! Pick-n-place (Im2Flow2Act): put the red mug onto the green plate.
+//! Ranges: mug x in [0.42, 0.76], y in [-0.10, 0.02]; plate x in
+//! [0.42, 0.65], y in [0.24, 0.32]; the two at least 0.15 m apart.
+//! Success: mug within 0.1 m of the plate (xy), resting on it (its bottom
+//! less than 0.03 m above the plate's top) and released.
+
+use nalgebra::UnitQuaternion;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+
+use super::expert::{dist, dist_xy, Expert, ExpertNoise, Waypoint};
+use super::{asset, Domain, Init, Phase, Task, TaskSpec};
+use crate::robots::{Robot, RobotKind};
+use crate::sim::{SimError, World};
+
+pub const SPEC: TaskSpec = TaskSpec {
+    name: "pick-n-place",
+    domain: Domain::Im2Flow2Act,
+    robots: &[RobotKind::Sphere, RobotKind::Ur5],
+    description: "Put the red mug onto the green plate.",
+    max_steps: 100,
+    scene,
+    build,
+};
+
+const MUG_HALF_HEIGHT: f64 = 0.045;
+const PLATE_HALF_HEIGHT: f64 = 0.005;
+const MIN_SEPARATION: f64 = 0.15;
+const SUCCESS_XY: f64 = 0.1;
+const SUCCESS_Z: f64 = 0.03;
+
+fn scene(robot: RobotKind) -> PathBuf {
+    asset(&format!("scenes/pick_n_place_{}.xml", robot.name()))
+}
+
+fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
+    let mug = world.body_id("mug")?;
+    let plate = world.body_id("plate")?;
+    let plate_mocap = world.model().body_mocapid()[plate];
+    Ok(Box::new(PickNPlace {
+        mug,
+        plate,
+        plate_mocap: plate_mocap as usize,
+        mug_qpos: world.joint_qpos_addr(world.joint_id("mug_free")?),
+        mug_bottom: world.site_id("mug_bottom")?,
+        plate_top: world.site_id("plate_top")?,
+        objects: vec![mug],
+    }))
+}
+
+pub struct PickNPlace {
+    mug: usize,
+    plate: usize,
+    plate_mocap: usize,
+    mug_qpos: usize,
+    mug_bottom: usize,
+    plate_top: usize,
+    objects: Vec<usize>,
+}
+
+impl Task for PickNPlace {
+    fn spec(&self) -> &'static TaskSpec {
+        &SPEC
+    }
+
+    fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
+        loop {
+            let mug = [rng.random_range(0.42..0.76), rng.random_range(-0.10..0.02), MUG_HALF_HEIGHT];
+            let plate = [rng.random_range(0.42..0.65), rng.random_range(0.24..0.32), PLATE_HALF_HEIGHT];
+            if dist_xy(mug, plate) >= MIN_SEPARATION {
+                let mut init = Init::default();
+                init.positions.insert("mug".into(), mug);
+                init.positions.insert("plate".into(), plate);
+                return init;
+            }
+        }
+    }
+
+    fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        let mug = init.get("mug")?;
+        let plate = init.get("plate")?;
+        let d = world.data_mut();
+        let q = d.qpos_mut();
+        q[self.mug_qpos..self.mug_qpos + 3].copy_from_slice(&mug);
+        q[self.mug_qpos + 3..self.mug_qpos + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+        d.mocap_pos_mut()[self.plate_mocap] = plate;
+        world.forward();
+        Ok(())
+    }
+
+    fn ee_start(&self) -> Option<[f64; 3]> {
+        Some([0.45, 0.0, 0.25])
+    }
+
+    fn object_bodies(&self) -> &[usize] {
+        &self.objects
+    }
+
+    fn phase(&self, world: &World, robot: &dyn Robot) -> Phase {
+        let mug = world.body_pos(self.mug);
+        let ee: [f64; 3] = robot.ee_pose(world).position.into();
+        let grasped = robot.is_grasping(world, self.mug);
+        let above = world.site_pos(self.mug_bottom)[2] - world.site_pos(self.plate_top)[2];
+        let near = dist_xy(mug, world.body_pos(self.plate)) < SUCCESS_XY;
+        Phase { d_grip: dist(ee, mug), subgoal: grasped, success: near && above < SUCCESS_Z && !grasped }
+    }
+
+    fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
+        Box::new(PickNPlaceExpert::new(self, robot, noise, seed))
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Stage {
+    Above,
+    Descend,
+    Close(usize),
+    Lift,
+    Carry,
+    Lower,
+    Release(usize),
+    Retreat,
+}
+
+/// Above the mug, down, grasp, up, over the plate, down, release, up.
+/// A grasp that did not take is retried from the top.
+struct PickNPlaceExpert {
+    robot: RobotKind,
+    mug: usize,
+    plate: usize,
+    mug_bottom: usize,
+    plate_top: usize,
+    stage: Stage,
+    path: Waypoint,
+    offset: [f64; 2],
+    /// Tool height above the mug's bottom while holding it.
+    hold_height: f64,
+    /// Tool orientation to hold (the start orientation).
+    rotation: Option<UnitQuaternion<f64>>,
+}
+
+const HOVER: f64 = 0.17;
+const CLOSE_STEPS: usize = 4;
+
+impl PickNPlaceExpert {
+    fn new(task: &PickNPlace, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Self {
+        let mut path = Waypoint::new(0.03, noise, seed);
+        let offset = path.draw_offset();
+        Self {
+            robot,
+            mug: task.mug,
+            plate: task.plate,
+            mug_bottom: task.mug_bottom,
+            plate_top: task.plate_top,
+            stage: Stage::Above,
+            path,
+            offset: [offset[0] * 0.3, offset[1] * 0.3],
+            hold_height: 0.0,
+            rotation: None,
+        }
+    }
+
+    /// Tool height at which it takes the mug: the sphere presses on its
+    /// top, the gripper's pads close around its middle.
+    fn grasp_z(&self, mug: [f64; 3]) -> f64 {
+        match self.robot {
+            RobotKind::Sphere => mug[2] + MUG_HALF_HEIGHT + 0.026,
+            _ => mug[2] + 0.01,
+        }
+    }
+}
+
+impl Expert for PickNPlaceExpert {
+    fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
+        let pose = robot.ee_pose(world);
+        let ee: [f64; 3] = pose.position.into();
+        let rotation = *self.rotation.get_or_insert(pose.rotation);
+        let rot = (self.robot == RobotKind::Ur5).then_some((rotation, pose.rotation));
+        let mug = world.body_pos(self.mug);
+        let plate = world.body_pos(self.plate);
+        let grasped = robot.is_grasping(world, self.mug);
+        let over_mug = [mug[0] + self.offset[0], mug[1] + self.offset[1]];
+        let (target, close) = loop {
+            match self.stage {
+                Stage::Above => {
+                    let t = [over_mug[0], over_mug[1], HOVER];
+                    if dist(ee, t) < 0.015 {
+                        self.stage = Stage::Descend;
+                        continue;
+                    }
+                    break (t, false);
+                }
+                Stage::Descend => {
+                    let t = [over_mug[0], over_mug[1], self.grasp_z(mug)];
+                    if dist_xy(ee, t) > 0.03 {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    if (ee[2] - t[2]).abs() < 0.006 {
+                        self.stage = Stage::Close(0);
+                        continue;
+                    }
+                    break (t, false);
+                }
+                Stage::Close(n) => {
+                    if n >= CLOSE_STEPS {
+                        if grasped {
+                            self.hold_height = ee[2] - world.site_pos(self.mug_bottom)[2];
+                            self.stage = Stage::Lift;
+                        } else {
+                            self.stage = Stage::Above;
+                        }
+                        continue;
+                    }
+                    self.stage = Stage::Close(n + 1);
+                    break ([over_mug[0], over_mug[1], self.grasp_z(mug)], true);
+                }
+                Stage::Lift => {
+                    if !grasped {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    let t = [ee[0], ee[1], HOVER];
+                    if ee[2] > HOVER - 0.02 {
+                        self.stage = Stage::Carry;
+                        continue;
+                    }
+                    break (t, true);
+                }
+                Stage::Carry => {
+                    if !grasped {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    // Steer the mug (not the tool) over the plate.
+                    let t = [plate[0] + ee[0] - mug[0], plate[1] + ee[1] - mug[1], HOVER];
+                    if dist_xy(mug, plate) < 0.012 {
+                        self.stage = Stage::Lower;
+                        continue;
+                    }
+                    break (t, true);
+                }
+                Stage::Lower => {
+                    if !grasped {
+                        self.stage = Stage::Retreat;
+                        continue;
+                    }
+                    let z = world.site_pos(self.plate_top)[2] + 0.01 + self.hold_height;
+                    let t = [plate[0] + ee[0] - mug[0], plate[1] + ee[1] - mug[1], z];
+                    if ee[2] - z < 0.006 {
+                        self.stage = Stage::Release(0);
+                        continue;
+                    }
+                    break (t, true);
+                }
+                Stage::Release(n) => {
+                    if n >= CLOSE_STEPS {
+                        self.stage = Stage::Retreat;
+                        continue;
+                    }
+                    self.stage = Stage::Release(n + 1);
+                    break (ee, false);
+                }
+                Stage::Retreat => break ([ee[0], ee[1], HOVER], false),
+            }
+        };
+        let command = self.path.toward(ee, target, close, rot);
+        robot.action_for(&command)
+    }
+}
+
