@@ -7,7 +7,8 @@ set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 deps="$root/.deps"
-wheels="$deps/wheels"
+# Downloaded wheels are kept outside the checkout, so fresh clones reuse them.
+wheels="${GENFLOW_CACHE:-$HOME/.cache/genflow}/wheels"
 
 # One exact wheel each, so that the checksums hold on every machine.
 MUJOCO_WHEEL="mujoco-3.17.0-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl"

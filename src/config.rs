@@ -69,5 +69,5 @@ impl Config {
 
 /// Parses YAML into `T`; errors carry the file name and the key path.
 pub fn parse_yaml<T: DeserializeOwned>(text: &str, file: &str) -> Result<T> {
-    serde_saphyr::from_str::<T>(text).map_err(|e| anyhow!("{file}: {e}"))
+    serde_saphyr::from_str::<T>(text).map_err(|e| anyhow!("{file}: {}", e.to_string().trim_start_matches("error: ")))
 }

@@ -85,6 +85,11 @@ enum EnvsCommand {
         #[arg(long, value_enum, default_value = "expert")]
         policy: Policy,
     },
+    /// Load an MJCF file and summarise it.
+    Inspect {
+        /// The MJCF file.
+        mjcf: PathBuf,
+    },
     /// Replay an action sequence and dump every step's state.
     Rollout {
         #[command(flatten)]
@@ -137,6 +142,7 @@ fn run(cli: Cli) -> Result<()> {
             let cfg = Config::load(common.config.as_deref())?;
             match command {
                 EnvsCommand::List => commands::envs::list(common.json),
+                EnvsCommand::Inspect { mjcf } => commands::envs::inspect(&mjcf, common.json),
                 EnvsCommand::Check { env, episodes, policy } => {
                     let r = resolve(&cfg, &env);
                     let n = episodes.unwrap_or(cfg.envs.episodes);

@@ -32,7 +32,7 @@
     <default class="ur5">
       <joint type="hinge" axis="0 0 1" armature="0.1" damping="2" range="-6.2831853 6.2831853"/>
       <position ctrlrange="-6.2831853 6.2831853"/>
-      <!-- arm links: collide with the world (contype 1 objects) but never with each other -->
+      <!-- arm links: collide with contype-1 geoms (scene, gripper) but not with each other -->
       <default class="ur5/collision">
         <geom type="cylinder" contype="2" conaffinity="1" group="0" rgba="0.72 0.78 0.86 1"/>
       </default>
@@ -109,7 +109,7 @@
                     <!-- tool centre point: between the pad centres, 0.105 m past the flange -->
                     <site name="ur5_tcp" pos="0 0 0.105" size="0.006" group="4" rgba="1 1 0 1"/>
 
-                    <!-- fingers: opening q = distance of each pad face from the tcp (0 .. 0.04) -->
+                    <!-- fingers: qpos = distance of each pad face from the tcp (0 .. 0.04); drawn open -->
                     <body name="ur5_left_finger" childclass="ur5/finger" pos="0 0.04 0.04" gravcomp="1">
                       <joint name="ur5_left_finger_joint" axis="0 1 0"/>
                       <inertial pos="0 0.012 0.05" mass="0.05" diaginertia="3.5e-5 3.5e-5 4e-6"/>

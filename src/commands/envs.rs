@@ -187,3 +187,38 @@ pub fn rollout(task: &str, robot: RobotKind, start: Start, actions: &Path, dump:
     let out = Out { task, robot: robot.name(), steps: t, success: *success.last().unwrap_or(&false), dump: dump.display().to_string() };
     emit(&out, json, |o| format!("replayed {} actions of {} on {}: success {}; states in {}", o.steps, o.task, o.robot, o.success, o.dump))
 }
+
+#[derive(Serialize)]
+struct ModelSummary {
+    file: String,
+    bodies: usize,
+    geoms: usize,
+    joints: usize,
+    actuators: usize,
+    qpos: usize,
+    cameras: Vec<String>,
+    timestep: f64,
+}
+
+/// Loads any MJCF file and prints what it holds (a quick validity check).
+pub fn inspect(path: &Path, json: bool) -> Result<()> {
+    let world = crate::sim::World::from_file(path)?;
+    let m = world.model().ffi();
+    let cameras = (0..m.ncam as usize).map(|c| world.name_of(crate::sim::MjtObjBase::mjOBJ_CAMERA, c)).collect();
+    let s = ModelSummary {
+        file: path.display().to_string(),
+        bodies: m.nbody as usize,
+        geoms: m.ngeom as usize,
+        joints: m.njnt as usize,
+        actuators: m.nu as usize,
+        qpos: m.nq as usize,
+        cameras,
+        timestep: world.timestep(),
+    };
+    emit(&s, json, |s| {
+        format!(
+            "{}: {} bodies, {} geoms, {} joints (nq {}), {} actuators, timestep {} s, cameras: {}",
+            s.file, s.bodies, s.geoms, s.joints, s.qpos, s.actuators, s.timestep, s.cameras.join(", ")
+        )
+    })
+}

@@ -6,4 +6,4 @@ mod npz;
 
 pub use atomic::{write_atomic, AtomicFile};
 pub use gif::write_gif;
-pub use npz::{read_npy_f64, Npz, NpzReader};
+pub use npz::{read_npy_f64, write_npy_f64, Npz, NpzReader};

@@ -148,3 +148,19 @@ pub fn read_npy_f64(path: impl AsRef<Path>) -> Result<(Vec<f64>, Vec<usize>)> {
     let npy = npyz::NpyFile::new(&bytes[..]).with_context(|| format!("{} is not a .npy file", path.display()))?;
     npy_to_f64(npy, &path.display().to_string())
 }
+
+/// Writes f64 values with `shape` as a `.npy` file, atomically.
+pub fn write_npy_f64(path: impl AsRef<Path>, shape: &[usize], values: &[f64]) -> Result<()> {
+    let path = path.as_ref();
+    if shape.iter().product::<usize>() != values.len() {
+        bail!("{}: shape {shape:?} does not match {} values", path.display(), values.len());
+    }
+    let mut out = AtomicFile::create(path)?;
+    {
+        let shape: Vec<u64> = shape.iter().map(|&s| s as u64).collect();
+        let mut w = npyz::WriteOptions::new().default_dtype().shape(&shape).writer(std::io::BufWriter::new(out.file())).begin_nd()?;
+        w.extend(values.iter().copied())?;
+        w.finish()?;
+    }
+    out.commit()
+}

@@ -58,6 +58,14 @@ impl IkSolver {
         })
     }
 
+    /// Narrows the range joint `index` may take in solutions (to keep one
+    /// branch of the kinematics, such as elbow up).
+    pub fn limit_joint(&mut self, index: usize, low: f64, high: f64) {
+        let j = &mut self.joints[index];
+        j.2 = low.max(j.2);
+        j.3 = high.min(j.3);
+    }
+
     pub fn joint_positions(&self, world: &World) -> Vec<f64> {
         let q = world.data().qpos();
         self.joints.iter().map(|j| q[j.0]).collect()

@@ -10,7 +10,7 @@ mod ur5;
 pub use ik::{IkReport, IkSolver};
 pub use sawyer::{Sawyer, SawyerLimits};
 pub use sphere::Sphere;
-pub use ur5::Ur5;
+pub use ur5::{start_rotation as ur5_start_rotation, Ur5};
 
 use crate::sim::{SimError, World};
 use nalgebra::{UnitQuaternion, Vector3};

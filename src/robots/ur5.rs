@@ -10,8 +10,9 @@ use crate::sim::{SimError, World};
 
 pub const JOINTS: [&str; 6] =
     ["ur5_shoulder_pan", "ur5_shoulder_lift", "ur5_elbow", "ur5_wrist_1", "ur5_wrist_2", "ur5_wrist_3"];
-/// Home configuration: tool centre point at about (0.45, 0, 0.25), pointing down.
-pub const HOME: [f64; 6] = [0.0, -1.9, 1.9, -1.571, -1.571, 0.0];
+/// Home configuration (the joints' `ref`, so also qpos0): tool centre point
+/// at (0.45, 0, 0.25), pointing straight down, elbow up.
+pub const HOME: [f64; 6] = [1.3257971, -1.6725413, 1.8640504, -1.7623054, -1.5707963, -1.8157955];
 /// Largest tool displacement per control period (action 1.0), metres.
 pub const MAX_TRANSLATION: f64 = 0.03;
 /// Largest tool rotation per control period (action 1.0), radians.
@@ -24,6 +25,14 @@ const WAYPOINTS: usize = 5;
 const WORKSPACE_LOW: [f64; 3] = [0.15, -0.55, -0.01];
 const WORKSPACE_HIGH: [f64; 3] = [0.95, 0.55, 0.6];
 
+/// Tool orientation at a task's start: pointing down (tcp z = world -z)
+/// with the fingers opening along world x, so that they close across a
+/// mug whose handle points along y.
+pub fn start_rotation() -> UnitQuaternion<f64> {
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+}
+
 pub struct Ur5 {
     ik: IkSolver,
     qpos: [usize; 6],
@@ -34,6 +43,7 @@ pub struct Ur5 {
     finger_qpos: [usize; 2],
     finger_travel: f64,
     pads: Vec<usize>,
+    tcp: usize,
     bodies: Vec<usize>,
     /// Commanded tool pose and joint targets.
     target: Pose,
@@ -43,7 +53,11 @@ pub struct Ur5 {
 
 impl Ur5 {
     pub fn new(world: &World) -> Result<Self, SimError> {
-        let ik = IkSolver::new(world, "ur5_tcp", &JOINTS)?;
+        let mut ik = IkSolver::new(world, "ur5_tcp", &JOINTS)?;
+        // Solutions stay on the elbow-up branch of home: upper arm above
+        // the shoulder, elbow bent upward, so the forearm never sweeps the table.
+        ik.limit_joint(1, -std::f64::consts::PI, 0.0);
+        ik.limit_joint(2, 0.05, std::f64::consts::PI);
         let mut qpos = [0; 6];
         let mut actuators = [0; 6];
         for (i, name) in JOINTS.iter().enumerate() {
@@ -75,6 +89,7 @@ impl Ur5 {
             finger_qpos: [world.joint_qpos_addr(lj), world.joint_qpos_addr(rj)],
             finger_travel: (travel[1] - travel[0]).abs().max(1e-6),
             pads,
+            tcp: world.site_id("ur5_tcp")?,
             bodies: subtree(world, base),
             target: Pose { position: Vector3::zeros(), rotation: UnitQuaternion::identity() },
             q_target: HOME.to_vec(),
@@ -143,6 +158,7 @@ impl Robot for Ur5 {
         let mut pose = self.ik.forward(world, &HOME);
         if let Some(p) = ee_start {
             pose.position = Vector3::from(p);
+            pose.rotation = start_rotation();
             let sol = self.ik.solve(world, &HOME, &pose);
             q = sol.q;
         }
@@ -207,9 +223,9 @@ impl Robot for Ur5 {
     }
 
     fn ee_pose(&self, world: &World) -> Pose {
-        let m = nalgebra::Matrix3::from_row_slice(&world.site_mat(world.site_id("ur5_tcp").unwrap_or(0)));
+        let m = nalgebra::Matrix3::from_row_slice(&world.site_mat(self.tcp));
         Pose {
-            position: Vector3::from(world.site_pos(world.site_id("ur5_tcp").unwrap_or(0))),
+            position: Vector3::from(world.site_pos(self.tcp)),
             rotation: UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m)),
         }
     }

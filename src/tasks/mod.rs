@@ -105,8 +105,18 @@ pub trait Task: Send {
     fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert>;
     /// The camera the task is seen from.
     fn camera(&self) -> &'static str {
-        "front"
+        "overview"
     }
+}
+
+/// Path of a file in Meta-World's assets, unpacked by `scripts/setup.sh`
+/// (override the folder with GENFLOW_METAWORLD_ASSETS).
+pub fn metaworld_asset(rel: &str) -> PathBuf {
+    let dir = std::env::var_os("GENFLOW_METAWORLD_ASSETS").map(PathBuf::from).unwrap_or_else(|| {
+        let deps = option_env!("GENFLOW_DEPS_DIR").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".deps"));
+        deps.join("metaworld/assets")
+    });
+    dir.join(rel)
 }
 
 /// Path of a file under the crate's `assets/` folder.

@@ -136,6 +136,8 @@ struct PickNPlaceExpert {
     offset: [f64; 2],
     /// Tool height above the mug's bottom while holding it.
     hold_height: f64,
+    /// Tool position relative to the mug's centre when it took the mug.
+    hold_offset: Option<[f64; 3]>,
     /// Tool orientation to hold (the start orientation).
     rotation: Option<UnitQuaternion<f64>>,
 }
@@ -157,16 +159,19 @@ impl PickNPlaceExpert {
             path,
             offset: [offset[0] * 0.3, offset[1] * 0.3],
             hold_height: 0.0,
+            hold_offset: None,
             rotation: None,
         }
     }
 
     /// Tool height at which it takes the mug: the sphere presses on its
     /// top, the gripper's pads close around its middle.
-    fn grasp_z(&self, mug: [f64; 3]) -> f64 {
+    /// (Heights from the mug resting upright on the table, so that a mug
+    /// pushed upward cannot pull the target along with it.)
+    fn grasp_z(&self) -> f64 {
         match self.robot {
-            RobotKind::Sphere => mug[2] + MUG_HALF_HEIGHT + 0.026,
-            _ => mug[2] + 0.01,
+            RobotKind::Sphere => 2.0 * MUG_HALF_HEIGHT + 0.026,
+            _ => MUG_HALF_HEIGHT + 0.01,
         }
     }
 }
@@ -179,21 +184,24 @@ impl Expert for PickNPlaceExpert {
         let rot = (self.robot == RobotKind::Ur5).then_some((rotation, pose.rotation));
         let mug = world.body_pos(self.mug);
         let plate = world.body_pos(self.plate);
-        let grasped = robot.is_grasping(world, self.mug);
+        // Held: the robot reports a grasp, or the mug still moves with the
+        // tool as it did when taken (contacts flicker; a grip does not).
+        let grasped = robot.is_grasping(world, self.mug)
+            || self.hold_offset.is_some_and(|o| dist([ee[0] - o[0], ee[1] - o[1], ee[2] - o[2]], mug) < 0.012);
         let over_mug = [mug[0] + self.offset[0], mug[1] + self.offset[1]];
         let (target, close) = loop {
             match self.stage {
                 Stage::Above => {
                     let t = [over_mug[0], over_mug[1], HOVER];
-                    if dist(ee, t) < 0.015 {
+                    if dist_xy(ee, t) < 0.004 && (ee[2] - HOVER).abs() < 0.03 {
                         self.stage = Stage::Descend;
                         continue;
                     }
                     break (t, false);
                 }
                 Stage::Descend => {
-                    let t = [over_mug[0], over_mug[1], self.grasp_z(mug)];
-                    if dist_xy(ee, t) > 0.03 {
+                    let t = [over_mug[0], over_mug[1], self.grasp_z()];
+                    if dist_xy(ee, t) > 0.012 {
                         self.stage = Stage::Above;
                         continue;
                     }
@@ -207,6 +215,7 @@ impl Expert for PickNPlaceExpert {
                     if n >= CLOSE_STEPS {
                         if grasped {
                             self.hold_height = ee[2] - world.site_pos(self.mug_bottom)[2];
+                            self.hold_offset = Some([ee[0] - mug[0], ee[1] - mug[1], ee[2] - mug[2]]);
                             self.stage = Stage::Lift;
                         } else {
                             self.stage = Stage::Above;
@@ -214,14 +223,16 @@ impl Expert for PickNPlaceExpert {
                         continue;
                     }
                     self.stage = Stage::Close(n + 1);
-                    break ([over_mug[0], over_mug[1], self.grasp_z(mug)], true);
+                    break ([over_mug[0], over_mug[1], self.grasp_z()], true);
                 }
                 Stage::Lift => {
                     if !grasped {
+                        self.hold_offset = None;
                         self.stage = Stage::Above;
                         continue;
                     }
-                    let t = [ee[0], ee[1], HOVER];
+                    // Slowly at first, while the grip settles.
+                    let t = [ee[0], ee[1], (ee[2] + 0.012).min(HOVER)];
                     if ee[2] > HOVER - 0.02 {
                         self.stage = Stage::Carry;
                         continue;
@@ -230,6 +241,7 @@ impl Expert for PickNPlaceExpert {
                 }
                 Stage::Carry => {
                     if !grasped {
+                        self.hold_offset = None;
                         self.stage = Stage::Above;
                         continue;
                     }
@@ -255,6 +267,7 @@ impl Expert for PickNPlaceExpert {
                     break (t, true);
                 }
                 Stage::Release(n) => {
+                    self.hold_offset = None;
                     if n >= CLOSE_STEPS {
                         self.stage = Stage::Retreat;
                         continue;
@@ -265,6 +278,7 @@ impl Expert for PickNPlaceExpert {
                 Stage::Retreat => break ([ee[0], ee[1], HOVER], false),
             }
         };
+        tracing::debug!(stage = ?self.stage, ?ee, ?mug, grasped, "pick-n-place expert");
         let command = self.path.toward(ee, target, close, rot);
         robot.action_for(&command)
     }

@@ -1,10 +1,10 @@
 <!-- The Im2Flow2Act-style tabletop shared by the sphere and UR5 scenes:
      table top at z = 0 centred at (0.58, -0.04), robot base at the origin,
-     the front camera of Im2Flow2Act (1.2178, 0.0298, 0.5278), fovy 42.5,
-     looking at the table centre. Angles in radians. -->
+     Im2Flow2Act's front camera (1.2178, 0.0298, 0.5278), fovy 42.5, looking at
+     (0.5, -0.05, 0), and genflow's wider "overview" camera. Angles in radians. -->
 <mujoco model="tabletop">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="5"/>
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <size memory="20M"/>
 
   <visual>
@@ -40,7 +40,10 @@
       <geom name="table_leg3" type="box" pos="0.35 -0.45 -0.385" size="0.025 0.025 0.365" material="table_leg"/>
       <geom name="table_leg4" type="box" pos="-0.35 -0.45 -0.385" size="0.025 0.025 0.365" material="table_leg"/>
     </body>
-    <camera name="front" pos="1.2178 0.0298 0.5278" xyaxes="-0.0415 0.9991 0 -0.5916 -0.0246 0.8059" fovy="42.5"/>
+    <camera name="front" pos="1.2178 0.0298 0.5278" xyaxes="-0.1105 0.9939 0 -0.5864 -0.0652 0.8074" fovy="42.5"/>
+    <!-- genflow's default task camera: the same fovy, further back, so that
+         every task's object and goal ranges and the robot are in view. -->
+    <camera name="overview" pos="1.45 -0.04 0.80" xyaxes="0 1 0 -0.6441 0 0.7649" fovy="42.5"/>
     <!-- A small marker for camera tests; hidden in group 5 unless shown. -->
     <body name="marker" mocap="true" pos="0.55 0 0.1">
       <geom name="marker" type="sphere" size="0.012" rgba="1 0 1 1" contype="0" conaffinity="0" group="5"/>

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# The main job on a fresh machine, with the embedded quickstart defaults.
+# Until the full pipeline lands, it checks the first task on both of its
+# robots (scripted expert vs random actions) and renders one expert episode.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+bash scripts/setup.sh
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/genflow/target}"
+cargo build --release --locked
+genflow="$CARGO_TARGET_DIR/release/genflow"
+out="${1:-runs/quickstart}"
+mkdir -p "$out"
+for robot in sphere ur5; do
+  "$genflow" envs check --task pick-n-place --robot "$robot" --episodes 20
+  "$genflow" envs check --task pick-n-place --robot "$robot" --episodes 10 --policy random
+  "$genflow" render --task pick-n-place --robot "$robot" --seed 0 --size 256 --out "$out/pick-n-place-$robot.gif"
+done
+"$genflow" bench sim --task pick-n-place --robot ur5 --seconds 2
+echo "GIFs in $out/"

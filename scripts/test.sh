@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# The test command: installs what the tests need (scripts/setup.sh), then
+# builds with optimisation (burn is ~25x slower unoptimised) and runs the
+# whole suite against real MuJoCo. Extra arguments go to `cargo test`.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+bash scripts/setup.sh
+# Reuse one build folder outside the clone, so that fresh clones build incrementally.
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/genflow/target}"
+mkdir -p "$CARGO_TARGET_DIR"
+cargo test --release --locked "$@"

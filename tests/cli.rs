@@ -1,0 +1,167 @@
+//! The `genflow` binary end to end: real files in, real files out, clear
+//! errors and non-zero exits on bad input.
+
+use genflow::io::{write_npy_f64, NpzReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn genflow(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().expect("genflow runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = genflow(args);
+    assert!(out.status.success(), "genflow {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn fails(args: &[&str]) -> String {
+    let out = genflow(args);
+    assert!(!out.status.success(), "genflow {args:?} should fail");
+    String::from_utf8(out.stderr).unwrap()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("genflow-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+#[test]
+fn envs_list_names_every_task_and_robot() {
+    let text = ok(&["envs", "list"]);
+    assert!(text.contains("pick-n-place") && text.contains("sphere") && text.contains("ur5"));
+    assert!(text.contains("Put the red mug onto the green plate."));
+    let rows: serde_json::Value = serde_json::from_str(&ok(&["envs", "list", "--json"])).unwrap();
+    assert!(rows.as_array().unwrap().len() >= 2);
+}
+
+#[test]
+fn envs_check_reports_json_summary() {
+    let out = ok(&["envs", "check", "--task", "pick-n-place", "--robot", "sphere", "--episodes", "3", "--seed", "4", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    for key in ["task", "robot", "episodes", "success_rate", "mean_length", "env_steps_per_s", "physics_steps_per_s"] {
+        assert!(v.get(key).is_some(), "missing {key} in {out}");
+    }
+    assert_eq!(v["episodes"], 3);
+    assert!(v["success_rate"].as_f64().unwrap() >= 2.0 / 3.0, "the scripted expert solves pick-n-place: {out}");
+    assert!(v["env_steps_per_s"].as_f64().unwrap() > 0.0);
+    // Random actions do not put the mug on the plate.
+    let out = ok(&["envs", "check", "--robot", "sphere", "--episodes", "2", "--policy", "random", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["success_rate"], 0.0);
+    assert_eq!(v["mean_length"], 100.0);
+}
+
+#[test]
+fn unknown_config_key_is_rejected_by_name() {
+    let dir = scratch("cfg");
+    let cfg = dir.join("typo.yaml");
+    let text = genflow::config::QUICKSTART.replace("episodes:", "episods:");
+    std::fs::write(&cfg, text).unwrap();
+    let err = fails(&["envs", "check", "--config", p(&cfg)]);
+    assert!(err.contains("typo.yaml") && err.contains("episods") && err.contains("episodes"), "{err}");
+
+    let wrong = dir.join("wrong.yaml");
+    std::fs::write(&wrong, genflow::config::QUICKSTART.replace("size: 128", "size: huge")).unwrap();
+    let err = fails(&["envs", "check", "--config", p(&wrong)]);
+    assert!(err.contains("wrong.yaml") && err.contains("huge"), "{err}");
+
+    let bad_task = dir.join("task.yaml");
+    std::fs::write(&bad_task, genflow::config::QUICKSTART.replace("task: pick-n-place", "task: juggling")).unwrap();
+    let err = fails(&["envs", "check", "--config", p(&bad_task)]);
+    assert!(err.contains("task.yaml") && err.contains("envs.task") && err.contains("juggling"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn missing_files_and_bad_mjcf_fail_clearly() {
+    let err = fails(&["envs", "check", "--config", "/nonexistent/genflow.yaml"]);
+    assert!(err.contains("/nonexistent/genflow.yaml"), "{err}");
+    let err = fails(&["envs", "inspect", "/nonexistent/scene.xml"]);
+    assert!(err.contains("/nonexistent/scene.xml") && err.contains("does not exist"), "{err}");
+    let dir = scratch("mjcf");
+    let bad = dir.join("broken.xml");
+    std::fs::write(&bad, "<mujoco><worldbody><geom size='a'/></worldbody></mujoco>").unwrap();
+    let err = fails(&["envs", "inspect", p(&bad)]);
+    assert!(err.contains("broken.xml") && err.contains("size"), "MuJoCo's own message: {err}");
+    let out = ok(&["envs", "inspect", "assets/scenes/pick_n_place_ur5.xml", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert!(v["cameras"].as_array().unwrap().iter().any(|c| c == "overview"));
+    let err = fails(&["envs", "check", "--task", "juggling"]);
+    assert!(err.contains("juggling") && err.contains("pick-n-place"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn rollout_replays_actions_and_dumps_states() {
+    let dir = scratch("rollout");
+    let actions = dir.join("a.npy");
+    let t = 12;
+    let a: Vec<f64> = (0..t).flat_map(|i| [0.5, -0.2, if i < 6 { -1.0 } else { 1.0 }, 1.0]).collect();
+    write_npy_f64(&actions, &[t, 4], &a).unwrap();
+    let init = dir.join("init.yaml");
+    std::fs::write(&init, "positions:\n  mug: [0.5, -0.05, 0.045]\n  plate: [0.55, 0.28, 0.005]\n").unwrap();
+    let dump = dir.join("states.npz");
+    ok(&["envs", "rollout", "--robot", "sphere", "--init", p(&init), "--actions", p(&actions), "--dump", p(&dump)]);
+    let mut npz = NpzReader::open(&dump).unwrap();
+    let objects = npz.f64_shaped("object_poses", &[t + 1, 1, 7]).unwrap();
+    assert_eq!(&objects[0..3], &[0.5, -0.05, 0.045], "the explicit start is used");
+    npz.f64_shaped("qpos", &[t + 1, 0]).unwrap();
+    npz.f64_shaped("proprio", &[t + 1, 7]).unwrap();
+    npz.f64_shaped("success", &[t + 1]).unwrap();
+    assert_eq!(npz.f64_shaped("actions", &[t, 4]).unwrap(), a);
+    let ee = npz.f64_shaped("ee_pos", &[t + 1, 3]).unwrap();
+    assert!(ee[3 * t] > ee[0] + 0.1, "the hand moved along +x: {} -> {}", ee[0], ee[3 * t]);
+
+    // Same seed, same result.
+    let (d1, d2) = (dir.join("s1.npz"), dir.join("s2.npz"));
+    ok(&["envs", "rollout", "--robot", "sphere", "--seed", "3", "--actions", p(&actions), "--dump", p(&d1)]);
+    ok(&["envs", "rollout", "--robot", "sphere", "--seed", "3", "--actions", p(&actions), "--dump", p(&d2)]);
+    let q1 = NpzReader::open(&d1).unwrap().f64("qpos").unwrap();
+    let q2 = NpzReader::open(&d2).unwrap().f64("qpos").unwrap();
+    assert_eq!(q1, q2);
+
+    // Bad inputs name what is wrong, and leave no file behind.
+    let wrong_shape = dir.join("w.npy");
+    write_npy_f64(&wrong_shape, &[3, 7], &[0.0; 21]).unwrap();
+    let out = dir.join("never.npz");
+    let err = fails(&["envs", "rollout", "--robot", "sphere", "--seed", "1", "--actions", p(&wrong_shape), "--dump", p(&out)]);
+    assert!(err.contains("w.npy") && err.contains("[T, 4]"), "{err}");
+    let bad_init = dir.join("bad_init.yaml");
+    std::fs::write(&bad_init, "positions:\n  cup: [0.5, 0.0, 0.045]\n").unwrap();
+    let err = fails(&["envs", "rollout", "--robot", "sphere", "--init", p(&bad_init), "--actions", p(&actions), "--dump", p(&out)]);
+    assert!(err.contains("bad_init.yaml") && err.contains("cup"), "{err}");
+    assert!(!out.exists());
+    let err = fails(&["envs", "rollout", "--robot", "sphere", "--seed", "1", "--actions", p(&dir.join("none.npy")), "--dump", p(&out)]);
+    assert!(err.contains("none.npy"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn render_writes_a_gif_of_an_expert_episode() {
+    let dir = scratch("render");
+    let gif = dir.join("ep.gif");
+    let out = ok(&["render", "--robot", "ur5", "--seed", "2", "--size", "48", "--out", p(&gif), "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let bytes = std::fs::read(&gif).unwrap();
+    assert!(bytes.starts_with(b"GIF89a"));
+    assert!(v["frames"].as_u64().unwrap() > 10);
+    let decoded = image::codecs::gif::GifDecoder::new(std::io::Cursor::new(bytes)).unwrap();
+    use image::AnimationDecoder;
+    assert_eq!(decoded.into_frames().count() as u64, v["frames"].as_u64().unwrap());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bench_sim_prints_throughputs() {
+    let out = ok(&["bench", "sim", "--robot", "sphere", "--seconds", "0.2", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    for key in ["physics_steps_per_s", "env_steps_per_s", "render_fps_128", "render_fps_480"] {
+        assert!(v[key].as_f64().unwrap() > 0.0, "{key} in {out}");
+    }
+}

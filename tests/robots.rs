@@ -1,0 +1,126 @@
+//! The embodiments against real MuJoCo: the Sawyer's Meta-World mocap
+//! semantics, the sphere's weld grasp and the UR5's inverse kinematics.
+
+use genflow::robots::{Robot, Sawyer, SawyerLimits, Sphere, Ur5};
+use genflow::sim::World;
+use genflow::tasks::{asset, metaworld_asset};
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+#[test]
+fn sawyer_mocap_moves_one_hundredth_of_the_action_per_step_and_clips() {
+    let mut world = World::from_file(metaworld_asset("sawyer_xyz/sawyer_reach_v3.xml")).expect("Meta-World reach scene (run scripts/setup.sh)");
+    let limits = SawyerLimits::default();
+    let mut robot = Sawyer::new(&mut world, limits).unwrap();
+    robot.reset(&mut world, Some([0.0, 0.6, 0.2])).unwrap();
+    assert_eq!(robot.mocap_pos(&world), [0.0, 0.6, 0.2]);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut expected = robot.mocap_pos(&world);
+    for step in 0..120 {
+        // Large actions drive into the limits; some exceed [-1, 1] and must be clipped first.
+        let a: Vec<f64> = if step < 60 { vec![1.7, 0.2, 1.0, 1.0] } else { (0..4).map(|_| rng.random_range(-1.0..1.0)).collect() };
+        robot.apply_action(&mut world, &a).unwrap();
+        for i in 0..3 {
+            expected[i] = (expected[i] + a[i].clamp(-1.0, 1.0) / 100.0).clamp(limits.low[i], limits.high[i]);
+        }
+        let got = robot.mocap_pos(&world);
+        for i in 0..3 {
+            assert!((got[i] - expected[i]).abs() < 1e-12, "step {step} axis {i}: mocap {} expected {}", got[i], expected[i]);
+        }
+        if step == 59 {
+            assert_eq!(got[0], limits.high[0], "x clipped at the hand limit");
+            assert_eq!(got[2], limits.high[2], "z clipped at the hand limit");
+        }
+    }
+    // The hand follows its mocap target (in the middle of the workspace).
+    robot.reset(&mut world, Some([0.0, 0.6, 0.2])).unwrap();
+    for _ in 0..10 {
+        robot.apply_action(&mut world, &[0.5, 0.0, 0.0, -1.0]).unwrap();
+    }
+    for _ in 0..40 {
+        robot.apply_action(&mut world, &[0.0, 0.0, 0.0, -1.0]).unwrap();
+    }
+    let hand = world.body_pos(world.body_id("hand").unwrap());
+    let m = robot.mocap_pos(&world);
+    let lag = ((hand[0] - m[0]).powi(2) + (hand[1] - m[1]).powi(2) + (hand[2] - m[2]).powi(2)).sqrt();
+    assert!(lag < 0.01, "hand is {lag:.4} m from its mocap target");
+    assert!(robot.gripper_opening(&world) > 0.5, "gripper opened with action -1");
+    assert!(robot.apply_action(&mut world, &[0.0; 3]).is_err(), "a 3-number action is rejected");
+}
+
+#[test]
+fn sphere_grasp_holds_the_object_without_a_jump() {
+    let mut world = World::from_file(asset("scenes/pick_n_place_sphere.xml")).unwrap();
+    let mug = world.body_id("mug").unwrap();
+    let mut robot = Sphere::new(&world).unwrap();
+    // Start right above the mug top (mug at its default pose).
+    let top = world.body_pos(mug)[2] + 0.045;
+    let m = world.body_pos(mug);
+    robot.reset(&mut world, Some([m[0], m[1], top + 0.04])).unwrap();
+    for _ in 0..3 {
+        robot.apply_action(&mut world, &[0.0, 0.0, -0.6, 1.0]).unwrap();
+    }
+    assert!(robot.is_grasping(&world, mug), "touching the mug with grasp on takes it");
+    assert!(robot.touched_bodies(&world).contains(&mug));
+    let before = world.body_pos(mug);
+    for _ in 0..6 {
+        robot.apply_action(&mut world, &[0.0, 0.0, 1.0, 1.0]).unwrap();
+    }
+    let after = world.body_pos(mug);
+    assert!(after[2] - before[2] > 0.1, "the mug was lifted: {before:?} -> {after:?}");
+    assert!((after[0] - before[0]).abs() < 0.01 && (after[1] - before[1]).abs() < 0.01, "no sideways jump");
+    robot.apply_action(&mut world, &[0.0, 0.0, 0.0, -1.0]).unwrap();
+    assert!(!robot.is_grasping(&world, mug), "grasp off releases");
+    for _ in 0..5 {
+        robot.apply_action(&mut world, &[0.0, 0.0, 0.0, -1.0]).unwrap();
+    }
+    assert!(world.body_pos(mug)[2] < after[2] - 0.05, "the released mug falls");
+}
+
+#[test]
+fn ur5_ik_reaches_100_random_reachable_poses() {
+    let mut world = World::from_file(asset("scenes/pick_n_place_ur5.xml")).unwrap();
+    let mut robot = Ur5::new(&world).unwrap();
+    robot.reset(&mut world, None).unwrap();
+    let ik = robot.ik().clone();
+    let home = ik.joint_positions(&world);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (mut worst_p, mut worst_r) = (0.0f64, 0.0f64);
+    for i in 0..100 {
+        // A reachable pose: forward kinematics of a random configuration
+        // around home (the arm's working region over the table).
+        let q: Vec<f64> = home.iter().map(|h| h + rng.random_range(-0.6..0.6)).collect();
+        let target = ik.forward(&mut world, &q);
+        let sol = ik.solve(&mut world, &home, &target);
+        let reached = ik.forward(&mut world, &sol.q);
+        let ep = (reached.position - target.position).norm();
+        let er = reached.rotation.angle_to(&target.rotation);
+        worst_p = worst_p.max(ep);
+        worst_r = worst_r.max(er);
+        assert!(ep < 0.002 && er < 1f64.to_radians(), "pose {i}: {:.2} mm, {:.3} deg after {} iterations", ep * 1e3, er.to_degrees(), sol.iterations);
+    }
+    eprintln!("IK worst error over 100 poses: {:.3} mm, {:.4} deg", worst_p * 1e3, worst_r.to_degrees());
+    // The solver left the simulation state alone.
+    assert_eq!(ik.joint_positions(&world), home);
+}
+
+#[test]
+fn ur5_follows_cartesian_actions() {
+    let mut world = World::from_file(asset("scenes/pick_n_place_ur5.xml")).unwrap();
+    let mut robot = Ur5::new(&world).unwrap();
+    robot.reset(&mut world, Some([0.5, 0.0, 0.25])).unwrap();
+    let start = robot.ee_pose(&world);
+    assert!((start.position - Vector3::new(0.5, 0.0, 0.25)).norm() < 0.002, "reset puts the tool at the start: {:?}", start.position);
+    for _ in 0..5 {
+        robot.apply_action(&mut world, &[1.0, 0.0, -0.5, 0.0, 0.0, 0.0, -1.0]).unwrap();
+    }
+    for _ in 0..3 {
+        robot.apply_action(&mut world, &[0.0; 7].iter().copied().chain([-1.0]).take(7).collect::<Vec<_>>()).unwrap();
+    }
+    let end = robot.ee_pose(&world);
+    let moved = end.position - start.position;
+    assert!((moved - Vector3::new(0.15, 0.0, -0.075)).norm() < 0.01, "moved {moved:?}");
+    assert!(end.rotation.angle_to(&start.rotation) < 2f64.to_radians(), "orientation held");
+    let _ = UnitQuaternion::<f64>::identity();
+}
