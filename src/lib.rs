@@ -6,6 +6,7 @@ pub mod commands;
 pub mod config;
 pub mod env;
 pub mod io;
+pub mod nn;
 pub mod robots;
 pub mod sim;
 pub mod tasks;
