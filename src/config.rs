@@ -16,6 +16,7 @@ pub struct Config {
     /// Seed of everything random.
     pub seed: u64,
     pub envs: EnvsConfig,
+    pub collect: crate::collect::CollectConfig,
 }
 
 /// Defaults for the `envs` and `render` commands.
@@ -62,6 +63,36 @@ impl Config {
         }
         if !(e.expert_noise_std >= 0.0 && e.expert_noise_offset >= 0.0) {
             return Err(anyhow!("envs.expert_noise_*: expected non-negative numbers"));
+        }
+        self.validate_collect()
+    }
+
+    /// Checks the `collect` section (also after command-line overrides).
+    pub fn validate_collect(&self) -> Result<()> {
+        let c = &self.collect;
+        for t in &c.tasks {
+            if t != "all" && crate::tasks::find(t).is_none() {
+                let known: Vec<_> = crate::tasks::registry().iter().map(|t| t.name).collect();
+                return Err(anyhow!("collect.tasks: unknown task '{t}' (known: all, {})", known.join(", ")));
+            }
+        }
+        let positive = [
+            ("collect.episodes_per_task", c.episodes_per_task),
+            ("collect.t", c.t),
+            ("collect.grid_h", c.grid_h),
+            ("collect.grid_w", c.grid_w),
+            ("collect.filters.points", c.filters.points),
+        ];
+        for (key, v) in positive {
+            if v == 0 {
+                return Err(anyhow!("{key}: expected at least 1, got 0"));
+            }
+        }
+        if !(16..=640).contains(&c.size) {
+            return Err(anyhow!("collect.size: expected 16..=640 pixels, got {}", c.size));
+        }
+        if !(c.filters.moving_threshold_480 >= 0.0 && c.filters.area_threshold_480 > 0.0) {
+            return Err(anyhow!("collect.filters: thresholds must be non-negative (area positive)"));
         }
         Ok(())
     }

@@ -37,11 +37,48 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
-    /// Render one expert episode as a GIF.
+    /// Roll out scripted experts and write an object-flow dataset.
+    Collect {
+        /// Tasks, comma-separated, or "all" (default from the config).
+        #[arg(long, value_delimiter = ',')]
+        tasks: Option<Vec<String>>,
+        /// Robots, comma-separated (default: every robot each task has).
+        #[arg(long, value_delimiter = ',', value_enum)]
+        robots: Option<Vec<RobotKind>>,
+        /// Rollouts per task and robot.
+        #[arg(long)]
+        episodes_per_task: Option<usize>,
+        /// Image size (square), pixels.
+        #[arg(long)]
+        size: Option<usize>,
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Output folder (resumes when it holds an unfinished run of the same command).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Keep only successful episodes (default) or all of them.
+        #[arg(long, value_enum)]
+        keep: Option<genflow::collect::Keep>,
+        #[arg(long, value_enum)]
+        tracker: Option<genflow::tracker::TrackerKind>,
+        /// Checkpoint of a learned tracker (with --tracker learned).
+        #[arg(long)]
+        tracker_checkpoint: Option<PathBuf>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Render one expert episode as a GIF, or a dataset episode's flow.
     Render {
         #[command(flatten)]
         env: EnvArgs,
-        /// Output GIF.
+        /// Draw episode K of this dataset instead of running an expert.
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        #[arg(long, requires = "dataset")]
+        episode: Option<usize>,
+        /// Output GIF (or, with --dataset, a .png of the tracks or a .gif of the frames).
         #[arg(long, default_value = "episode.gif")]
         out: PathBuf,
         /// Image size in pixels (square; default from the config).
@@ -158,7 +195,40 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
-        Command::Render { env, out, size, common } => {
+        Command::Collect { tasks, robots, episodes_per_task, size, workers, out, seed, keep, tracker, tracker_checkpoint, common } => {
+            let mut cfg = Config::load(common.config.as_deref())?;
+            let c = &mut cfg.collect;
+            if let Some(t) = tasks {
+                c.tasks = t;
+            }
+            if let Some(r) = robots {
+                c.robots = r;
+            }
+            if let Some(n) = episodes_per_task {
+                c.episodes_per_task = n;
+            }
+            if let Some(s) = size {
+                c.size = s;
+            }
+            if let Some(w) = workers {
+                c.workers = w;
+            }
+            if let Some(k) = keep {
+                c.keep = k;
+            }
+            if let Some(t) = tracker {
+                c.tracker = t;
+            }
+            if tracker_checkpoint.is_some() && c.tracker != genflow::tracker::TrackerKind::Learned {
+                anyhow::bail!("--tracker-checkpoint goes with --tracker learned");
+            }
+            cfg.validate_collect()?;
+            genflow::collect::run(&cfg.collect, seed.unwrap_or(cfg.seed), noise(&cfg), &out, common.json).map(|_| ())
+        }
+        Command::Render { dataset: Some(dataset), episode, out, common, .. } => {
+            commands::render::dataset_episode(&dataset, episode.unwrap_or(0), &out, common.json)
+        }
+        Command::Render { env, out, size, common, .. } => {
             let cfg = Config::load(common.config.as_deref())?;
             let r = resolve(&cfg, &env);
             commands::render::render(&r.task, r.robot, r.seed, size.unwrap_or(cfg.envs.size), noise(&cfg), &out, common.json)

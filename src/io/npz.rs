@@ -58,7 +58,12 @@ impl Npz {
         let mut out = AtomicFile::create(path)?;
         {
             let mut zip = npyz::npz::NpzWriter::new(std::io::BufWriter::new(out.file()));
-            let opts = || npyz::zip::write::FileOptions::default().compression_method(npyz::zip::CompressionMethod::Deflated);
+            // A fixed timestamp, so that the same arrays always give the same bytes.
+            let opts = || {
+                npyz::zip::write::FileOptions::default()
+                    .compression_method(npyz::zip::CompressionMethod::Deflated)
+                    .last_modified_time(npyz::zip::DateTime::default())
+            };
             let err = |e: std::io::Error| anyhow!("cannot write {}: {e}", path.display());
             for (name, shape, data) in &self.arrays {
                 macro_rules! put {

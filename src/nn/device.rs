@@ -2,7 +2,7 @@
 //! backend (`flex`, the default and what CI uses) or its GPU backend
 //! (`wgpu`, only in builds with genflow's `wgpu` feature).
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
@@ -22,7 +22,7 @@ pub fn device(kind: ComputeDevice, seed: u64) -> Result<Device> {
         #[cfg(feature = "wgpu")]
         ComputeDevice::Wgpu => Device::wgpu(Default::default()),
         #[cfg(not(feature = "wgpu"))]
-        ComputeDevice::Wgpu => bail!("--device wgpu needs a build with the GPU backend: cargo build --release --features wgpu"),
+        ComputeDevice::Wgpu => anyhow::bail!("--device wgpu needs a build with the GPU backend: cargo build --release --features wgpu"),
     };
     device.seed(seed);
     Ok(device)

@@ -6,7 +6,6 @@
 
 use nalgebra::Vector3;
 
-use super::sphere::quat;
 use super::{clip_action, subtree, EeCommand, Pose, Robot, RobotKind};
 use crate::sim::{SimError, World};
 
@@ -196,7 +195,7 @@ impl Robot for Sawyer {
     }
 
     fn ee_pose(&self, world: &World) -> Pose {
-        Pose { position: Vector3::from(self.tcp_center(world)), rotation: quat(world.body_quat(self.hand)) }
+        Pose { position: Vector3::from(self.tcp_center(world)), rotation: world.body_rotation(self.hand) }
     }
 
     fn gripper_opening(&self, world: &World) -> f64 {

@@ -77,11 +77,10 @@ impl Sphere {
         let Some(body) = body else { return };
         let Some(&(eq, _)) = self.welds.iter().find(|(_, b)| *b == body) else { return };
         // Hold the object where it is now: relative pose of body2 in body1's frame.
-        let (ph, qh) = (world.body_pos(self.hand), world.body_quat(self.hand));
-        let (po, qo) = (world.body_pos(body), world.body_quat(body));
-        let qh = quat(qh);
+        let (ph, qh) = (world.body_pos(self.hand), world.body_rotation(self.hand));
+        let po = world.body_pos(body);
         let rel_p = qh.inverse() * (Vector3::from(po) - Vector3::from(ph));
-        let rel_q = qh.inverse() * quat(qo);
+        let rel_q = qh.inverse() * world.body_rotation(body);
         let data = world.equality_data_mut(eq);
         data[0..3].fill(0.0);
         data[3..6].copy_from_slice(rel_p.as_slice());
@@ -100,10 +99,6 @@ impl Sphere {
             self.set_weld(world, Some(body));
         }
     }
-}
-
-pub(crate) fn quat(q: [f64; 4]) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
 }
 
 impl Robot for Sphere {

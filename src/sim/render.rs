@@ -93,6 +93,11 @@ impl Renderer {
         (self.width, self.height)
     }
 
+    /// Turns shadows on or off (they halve software-rendering speed).
+    pub fn set_shadows(&mut self, on: bool) {
+        self.scene.flags[mjtRndFlag::mjRND_SHADOW as usize] = on as u8;
+    }
+
     /// Shows or hides geom group `group` (0..5) in every later render.
     pub fn set_geom_group(&mut self, group: usize, visible: bool) {
         self.option.geomgroup[group] = visible as u8;

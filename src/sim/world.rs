@@ -182,6 +182,11 @@ impl World {
     pub fn body_quat(&self, body: usize) -> [f64; 4] {
         self.data.xquat()[body]
     }
+    /// Body orientation as a unit quaternion.
+    pub fn body_rotation(&self, body: usize) -> nalgebra::UnitQuaternion<f64> {
+        let q = self.body_quat(body);
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
+    }
     /// Body rotation matrix, row-major.
     pub fn body_mat(&self, body: usize) -> [f64; 9] {
         self.data.xmat()[body]

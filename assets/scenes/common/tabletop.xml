@@ -9,7 +9,7 @@
 
   <visual>
     <global offwidth="640" offheight="640"/>
-    <quality shadowsize="2048"/>
+    <quality shadowsize="1024"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.45 0.45 0.45" specular="0.05 0.05 0.05"/>
     <map znear="0.01" zfar="50"/>
   </visual>
@@ -20,7 +20,7 @@
     <texture name="floor" type="2d" builtin="checker" rgb1="0.32 0.33 0.35" rgb2="0.26 0.27 0.29" width="512" height="512"/>
     <material name="table_top" texture="wood" texrepeat="3 3" specular="0.1" shininess="0.2"/>
     <material name="table_leg" rgba="0.3 0.25 0.2 1"/>
-    <material name="floor" texture="floor" texrepeat="8 8" reflectance="0.05"/>
+    <material name="floor" texture="floor" texrepeat="8 8"/>
   </asset>
 
   <default>

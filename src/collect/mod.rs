@@ -1,0 +1,318 @@
+//! `genflow collect`: scripted-expert rollouts in MuJoCo, turned into
+//! object-centric flow and written as a dataset (one `.npz` per episode and
+//! a manifest). Workers each own a simulator and a renderer; episode i of
+//! (task, robot) depends only on (seed, task, robot, i), so the files are
+//! the same whatever the number of workers, and a killed run resumes.
+
+mod episode;
+
+pub use episode::collect_episode;
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use crate::data::{episode_seed, file_sha256, EpisodeEntry, EpisodeRecord, Manifest, FORMAT_VERSION};
+use crate::env::Env;
+use crate::flow::FilterConfig;
+use crate::robots::RobotKind;
+use crate::sim::Renderer;
+use crate::tasks::{self, ExpertNoise};
+use crate::tracker::TrackerKind;
+
+/// Which episodes go into the dataset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Keep {
+    /// Successful episodes only (the default).
+    Success,
+    /// Every episode, failed ones flagged by their success array.
+    All,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectConfig {
+    /// Task names, or ["all"].
+    pub tasks: Vec<String>,
+    /// Robots; empty means every robot each task has.
+    pub robots: Vec<RobotKind>,
+    /// Rollouts per (task, robot). The paper: 1200 per task.
+    pub episodes_per_task: usize,
+    /// Image size (square), pixels. The paper: 480.
+    pub size: usize,
+    /// Flow frames T and keypoint grid H x W. The paper: 32 and 32 x 32.
+    pub t: usize,
+    pub grid_h: usize,
+    pub grid_w: usize,
+    pub filters: FilterConfig,
+    /// Store every k-th RGB frame (0: only the first frame).
+    pub frames_every: usize,
+    /// Store full-rate oracle tracks (ground truth for the tracker).
+    pub store_tracks: bool,
+    pub keep: Keep,
+    pub workers: usize,
+    pub tracker: TrackerKind,
+    /// Render shadows (realistic light; about half the software render speed).
+    pub shadows: bool,
+}
+
+/// One planned episode.
+#[derive(Clone, Debug)]
+pub struct Job {
+    pub task: &'static str,
+    pub robot: RobotKind,
+    pub index: usize,
+    pub seed: u64,
+}
+
+impl Job {
+    pub fn name(&self) -> String {
+        format!("{}_{}_{:05}", self.task, self.robot, self.index)
+    }
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct CollectSummary {
+    pub out: String,
+    /// "task/robot" -> kept and dropped episodes.
+    pub kept: BTreeMap<String, usize>,
+    pub dropped: BTreeMap<String, usize>,
+    /// Episodes done in this run (not counting those resumed from disk).
+    pub episodes_run: usize,
+    pub episodes_resumed: usize,
+    pub frames_rendered: usize,
+    pub seconds: f64,
+    pub episodes_per_s: f64,
+    pub frames_per_s: f64,
+}
+
+/// The (task, robot) pairs a config asks for, in a stable order.
+pub fn plan(cfg: &CollectConfig, seed: u64) -> Result<Vec<Job>> {
+    let specs: Vec<&'static tasks::TaskSpec> = if cfg.tasks.iter().any(|t| t == "all") {
+        tasks::registry().iter().collect()
+    } else {
+        cfg.tasks.iter().map(|t| crate::env::find_task(t)).collect::<Result<_>>()?
+    };
+    let mut jobs = Vec::new();
+    for spec in specs {
+        let robots: Vec<RobotKind> = if cfg.robots.is_empty() {
+            spec.robots.to_vec()
+        } else {
+            spec.robots.iter().copied().filter(|r| cfg.robots.contains(r)).collect()
+        };
+        for robot in robots {
+            for index in 0..cfg.episodes_per_task {
+                jobs.push(Job { task: spec.name, robot, index, seed: episode_seed(seed, spec.name, robot.name(), index) });
+            }
+        }
+    }
+    if jobs.is_empty() {
+        bail!("nothing to collect: no task in {:?} runs on robots {:?}", cfg.tasks, cfg.robots);
+    }
+    Ok(jobs)
+}
+
+#[derive(Serialize, Deserialize, PartialEq)]
+struct RunIdentity {
+    seed: u64,
+    noise_std: f64,
+    noise_offset: f64,
+    config: CollectConfig,
+}
+
+/// Runs (or resumes) a collection into `out`.
+pub fn run(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, json: bool) -> Result<CollectSummary> {
+    if cfg.tracker == TrackerKind::Learned {
+        bail!("--tracker learned needs a trained tracker (train-tracker lands with the tracker issue); use --tracker oracle");
+    }
+    let jobs = plan(cfg, seed)?;
+    let episodes_dir = out.join("episodes");
+    std::fs::create_dir_all(&episodes_dir).with_context(|| format!("cannot create {}", episodes_dir.display()))?;
+    // A resumed run must be the same run: same config, same seed.
+    let identity = RunIdentity { seed, noise_std: noise.std, noise_offset: noise.offset, config: cfg.clone() };
+    let id_path = out.join("collect.json");
+    if id_path.exists() {
+        let old: RunIdentity = serde_json::from_str(&std::fs::read_to_string(&id_path)?)
+            .with_context(|| format!("{} is not a genflow collect record", id_path.display()))?;
+        if old != identity {
+            bail!("{} holds a dataset made with another config or seed; collect into a new --out folder", out.display());
+        }
+    } else {
+        crate::io::write_atomic(&id_path, serde_json::to_string_pretty(&identity)?.as_bytes())?;
+    }
+
+    let done: Vec<Option<EpisodeRecord>> = jobs.iter().map(|j| finished(&episodes_dir, j)).collect();
+    let todo: Vec<usize> = (0..jobs.len()).filter(|&i| done[i].is_none()).collect();
+    let resumed = jobs.len() - todo.len();
+    let bar = crate::commands::progress(jobs.len() as u64, "episodes");
+    bar.set_position(resumed as u64);
+    let records: Mutex<Vec<Option<EpisodeRecord>>> = Mutex::new(done);
+    let next = AtomicUsize::new(0);
+    let frames = AtomicUsize::new(0);
+    let abort = AtomicBool::new(false);
+    let first_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
+    let start = Instant::now();
+    let workers = cfg.workers.max(1).min(todo.len().max(1));
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                let mut envs: HashMap<(&'static str, RobotKind), (Env, Renderer)> = HashMap::new();
+                loop {
+                    if abort.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&ji) = todo.get(k) else { break };
+                    let job = &jobs[ji];
+                    let result = (|| -> Result<EpisodeRecord> {
+                        if !envs.contains_key(&(job.task, job.robot)) {
+                            let env = Env::new(job.task, job.robot)?;
+                            let mut renderer = env.renderer(cfg.size)?;
+                            renderer.set_shadows(cfg.shadows);
+                            envs.insert((job.task, job.robot), (env, renderer));
+                        }
+                        let (env, renderer) = envs.get_mut(&(job.task, job.robot)).expect("inserted above");
+                        let (record, rendered) = write_episode(env, renderer, job, cfg, noise, &episodes_dir)?;
+                        frames.fetch_add(rendered, Ordering::Relaxed);
+                        Ok(record)
+                    })();
+                    match result {
+                        Ok(r) => {
+                            records.lock().unwrap()[ji] = Some(r);
+                            bar.inc(1);
+                        }
+                        Err(e) => {
+                            abort.store(true, Ordering::Relaxed);
+                            first_error.lock().unwrap().get_or_insert(e.context(format!("episode {}", job.name())));
+                        }
+                    }
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    if let Some(e) = first_error.into_inner().unwrap() {
+        return Err(e);
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let records: Vec<EpisodeRecord> = records.into_inner().unwrap().into_iter().map(|r| r.expect("every job has a record")).collect();
+    write_manifest(cfg, seed, out, &jobs, &records)?;
+
+    let mut summary = CollectSummary { out: out.display().to_string(), ..Default::default() };
+    for r in &records {
+        let key = format!("{}/{}", r.task, r.robot);
+        *summary.kept.entry(key.clone()).or_default() += r.kept as usize;
+        *summary.dropped.entry(key).or_default() += !r.kept as usize;
+    }
+    summary.episodes_run = todo.len();
+    summary.episodes_resumed = resumed;
+    summary.frames_rendered = frames.into_inner();
+    summary.seconds = seconds;
+    summary.episodes_per_s = todo.len() as f64 / seconds.max(1e-9);
+    summary.frames_per_s = summary.frames_rendered as f64 / seconds.max(1e-9);
+    crate::commands::emit(&summary, json, |s| {
+        let per: Vec<String> = s.kept.iter().map(|(k, n)| format!("{k}: {n} kept, {} dropped", s.dropped[k])).collect();
+        format!(
+            "collected into {} ({}; {} run, {} resumed) in {:.1} s: {:.2} episodes/s, {:.1} frames/s",
+            s.out, per.join("; "), s.episodes_run, s.episodes_resumed, s.seconds, s.episodes_per_s, s.frames_per_s
+        )
+    })?;
+    Ok(summary)
+}
+
+fn record_path(dir: &Path, job: &Job) -> PathBuf {
+    dir.join(format!("{}.json", job.name()))
+}
+
+/// The record of a job finished by an earlier run, if its files are whole.
+fn finished(dir: &Path, job: &Job) -> Option<EpisodeRecord> {
+    let text = std::fs::read_to_string(record_path(dir, job)).ok()?;
+    let r: EpisodeRecord = serde_json::from_str(&text).ok()?;
+    if r.seed != job.seed {
+        return None;
+    }
+    if let (Some(file), Some(sha)) = (&r.file, &r.sha256) {
+        if file_sha256(&dir.join(file)).ok()? != *sha {
+            return None;
+        }
+    }
+    Some(r)
+}
+
+fn write_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &CollectConfig, noise: ExpertNoise, dir: &Path) -> Result<(EpisodeRecord, usize)> {
+    let (mut record, arrays, rendered) = collect_episode(env, renderer, job, cfg, noise)?;
+    if let Some(arrays) = arrays.filter(|_| record.kept) {
+        let file = format!("{}.npz", job.name());
+        let path = dir.join(&file);
+        arrays.save(&path)?;
+        record.sha256 = Some(file_sha256(&path)?);
+        record.file = Some(file);
+    }
+    crate::io::write_atomic(record_path(dir, job), serde_json::to_string_pretty(&record)?.as_bytes())?;
+    Ok((record, rendered))
+}
+
+fn write_manifest(cfg: &CollectConfig, seed: u64, out: &Path, jobs: &[Job], records: &[EpisodeRecord]) -> Result<()> {
+    let mut counts: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    let mut episodes = Vec::new();
+    let mut cameras = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for (job, r) in jobs.iter().zip(records) {
+        let c = counts.entry(format!("{}/{}", r.task, r.robot)).or_default();
+        if r.kept { c.0 += 1 } else { c.1 += 1 }
+        let spec = crate::env::find_task(job.task)?;
+        if let (Some(file), Some(sha)) = (&r.file, &r.sha256) {
+            episodes.push(EpisodeEntry {
+                file: format!("episodes/{file}"),
+                task: r.task.clone(),
+                robot: r.robot.clone(),
+                index: r.index,
+                seed: r.seed,
+                success: r.success,
+                length: r.length,
+                points_passed: r.points_passed,
+                text: spec.description.to_string(),
+                domain: spec.domain.name().to_string(),
+                sha256: sha.clone(),
+            });
+        }
+        if seen.insert((job.task, job.robot)) {
+            let env = Env::new(job.task, job.robot)?;
+            let cam = env.camera(cfg.size, cfg.size);
+            cameras.push(crate::data::CameraEntry {
+                task: job.task.into(),
+                robot: job.robot.name().into(),
+                name: env.task().camera().into(),
+                intrinsics: cam.intrinsics.matrix(),
+                extrinsics: cam.extrinsics_opencv(),
+            });
+        }
+    }
+    let mut tasks: Vec<String> = jobs.iter().map(|j| j.task.to_string()).collect();
+    tasks.dedup();
+    let mut robots: Vec<String> = jobs.iter().map(|j| j.robot.name().to_string()).collect();
+    robots.sort();
+    robots.dedup();
+    let m = Manifest {
+        format_version: FORMAT_VERSION,
+        generator: format!("genflow {}", env!("CARGO_PKG_VERSION")),
+        tasks,
+        robots,
+        counts,
+        size: cfg.size,
+        t: cfg.t,
+        h: cfg.grid_h,
+        w: cfg.grid_w,
+        points: cfg.filters.points,
+        seed,
+        cameras,
+        config: serde_json::to_value(cfg)?,
+        episodes,
+    };
+    m.save(out)
+}

@@ -1,0 +1,45 @@
+//! Point trackers: given query pixels in the first observation, where each
+//! point is, and whether it is visible, in every later one. The oracle reads
+//! the simulator; a learned CoTracker-style model plugs in behind the same trait.
+
+mod oracle;
+
+pub use oracle::OracleTracker;
+
+use anyhow::Result;
+use serde::{Deserialize, Serialize};
+
+use crate::sim::{Camera, Frame, Segmentation, World};
+
+/// One point in one frame: pixel position and visibility.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct TrackPoint {
+    pub u: f32,
+    pub v: f32,
+    pub visible: bool,
+}
+
+/// What a tracker may look at in one step: the rendered frame (RGB and
+/// depth), the first frame's segmentation when there is one, the camera,
+/// and (for the oracle only) the simulator.
+pub struct Observation<'a> {
+    pub frame: &'a Frame,
+    pub segmentation: Option<&'a Segmentation>,
+    pub camera: &'a Camera,
+    pub world: &'a World,
+}
+
+pub trait PointTracker {
+    /// Starts tracking `queries` (u, v) of the first observation.
+    fn start(&mut self, first: &Observation, queries: &[[f32; 2]]) -> Result<()>;
+    /// Positions and visibility of every query in this observation.
+    fn step(&mut self, obs: &Observation) -> Result<Vec<TrackPoint>>;
+}
+
+/// Which tracker a command uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum TrackerKind {
+    Oracle,
+    Learned,
+}
