@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on a fresh machine, with the embedded quickstart defaults.
 # Until the full pipeline lands, it checks the first task on both of its
-# robots (scripted expert vs random actions) and renders one expert episode.
+# robots (scripted expert vs random actions), renders one expert episode,
+# collects the quickstart object-flow dataset and draws one episode's flow.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -17,4 +18,8 @@ for robot in sphere ur5; do
   "$genflow" render --task pick-n-place --robot "$robot" --seed 0 --size 256 --out "$out/pick-n-place-$robot.gif"
 done
 "$genflow" bench sim --task pick-n-place --robot ur5 --seconds 2
-echo "GIFs in $out/"
+# The object-flow dataset of the quickstart config (resumes if interrupted).
+"$genflow" collect --out "$out/dataset"
+"$genflow" render --dataset "$out/dataset" --episode 0 --out "$out/flow-0.png"
+"$genflow" render --dataset "$out/dataset" --episode 0 --out "$out/flow-0.gif"
+echo "GIFs, flow pictures and the dataset in $out/"

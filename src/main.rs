@@ -153,6 +153,15 @@ enum BenchCommand {
         #[arg(long, default_value_t = 3.0)]
         seconds: f64,
     },
+    /// Episodes/s and frames/s of `collect` with 1 and 2 workers.
+    Collect {
+        /// Rollouts per (task, robot) of the config's collect section.
+        #[arg(long, default_value_t = 4)]
+        episodes: usize,
+        /// Image sizes to measure.
+        #[arg(long, value_delimiter = ',', default_value = "128,480")]
+        sizes: Vec<usize>,
+    },
 }
 
 struct Resolved {
@@ -240,6 +249,7 @@ fn run(cli: Cli) -> Result<()> {
                     let r = resolve(&cfg, &env);
                     commands::bench::sim(&r.task, r.robot, seconds, common.json).map(|_| ())
                 }
+                BenchCommand::Collect { episodes, sizes } => commands::bench::collect(&cfg, episodes, &sizes, common.json).map(|_| ()),
             }
         }
     }

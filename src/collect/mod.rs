@@ -125,8 +125,21 @@ struct RunIdentity {
     config: CollectConfig,
 }
 
-/// Runs (or resumes) a collection into `out`.
+/// Runs (or resumes) a collection into `out` and prints its summary.
 pub fn run(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, json: bool) -> Result<CollectSummary> {
+    let summary = collect(cfg, seed, noise, out)?;
+    crate::commands::emit(&summary, json, |s| {
+        let per: Vec<String> = s.kept.iter().map(|(k, n)| format!("{k}: {n} kept, {} dropped", s.dropped[k])).collect();
+        format!(
+            "collected into {} ({}; {} run, {} resumed) in {:.1} s: {:.2} episodes/s, {:.1} frames/s",
+            s.out, per.join("; "), s.episodes_run, s.episodes_resumed, s.seconds, s.episodes_per_s, s.frames_per_s
+        )
+    })?;
+    Ok(summary)
+}
+
+/// Runs (or resumes) a collection into `out`.
+pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -> Result<CollectSummary> {
     if cfg.tracker == TrackerKind::Learned {
         bail!("--tracker learned needs a trained tracker (train-tracker lands with the tracker issue); use --tracker oracle");
     }
@@ -215,13 +228,6 @@ pub fn run(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, json:
     summary.seconds = seconds;
     summary.episodes_per_s = todo.len() as f64 / seconds.max(1e-9);
     summary.frames_per_s = summary.frames_rendered as f64 / seconds.max(1e-9);
-    crate::commands::emit(&summary, json, |s| {
-        let per: Vec<String> = s.kept.iter().map(|(k, n)| format!("{k}: {n} kept, {} dropped", s.dropped[k])).collect();
-        format!(
-            "collected into {} ({}; {} run, {} resumed) in {:.1} s: {:.2} episodes/s, {:.1} frames/s",
-            s.out, per.join("; "), s.episodes_run, s.episodes_resumed, s.seconds, s.episodes_per_s, s.frames_per_s
-        )
-    })?;
     Ok(summary)
 }
 

@@ -54,37 +54,51 @@ impl Npz {
 
     /// Writes the archive to `path` atomically (deflate-compressed).
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        use std::io::Write;
         let path = path.as_ref();
         let mut out = AtomicFile::create(path)?;
         {
-            let mut zip = npyz::npz::NpzWriter::new(std::io::BufWriter::new(out.file()));
+            let err = |e: &dyn std::fmt::Display| anyhow!("cannot write {}: {e}", path.display());
+            let mut zip = npyz::zip::ZipWriter::new(std::io::BufWriter::new(out.file()));
             // A fixed timestamp, so that the same arrays always give the same bytes.
-            let opts = || {
-                npyz::zip::write::FileOptions::default()
-                    .compression_method(npyz::zip::CompressionMethod::Deflated)
-                    .last_modified_time(npyz::zip::DateTime::default())
-            };
-            let err = |e: std::io::Error| anyhow!("cannot write {}: {e}", path.display());
+            let opts = npyz::zip::write::FileOptions::default()
+                .compression_method(npyz::zip::CompressionMethod::Deflated)
+                .compression_level(Some(1))
+                .last_modified_time(npyz::zip::DateTime::default());
             for (name, shape, data) in &self.arrays {
-                macro_rules! put {
-                    ($t:ty, $v:expr) => {{
-                        let mut w = zip.array::<$t>(name, opts()).map_err(err)?.default_dtype().shape(shape).begin_nd().map_err(err)?;
-                        w.extend($v.iter().cloned()).map_err(err)?;
-                        w.finish().map_err(err)?;
-                    }};
-                }
-                match data {
-                    Data::F64(v) => put!(f64, v),
-                    Data::F32(v) => put!(f32, v),
-                    Data::U8(v) => put!(u8, v),
-                    Data::I64(v) => put!(i64, v),
-                    Data::Bool(v) => put!(bool, v),
-                }
+                zip.start_file(format!("{name}.npy"), opts).map_err(|e| err(&e))?;
+                let (descr, bytes): (&str, std::borrow::Cow<[u8]>) = match data {
+                    Data::F64(v) => ("<f8", bytemuck::cast_slice(v).into()),
+                    Data::F32(v) => ("<f4", bytemuck::cast_slice(v).into()),
+                    Data::U8(v) => ("|u1", v.as_slice().into()),
+                    Data::I64(v) => ("<i8", bytemuck::cast_slice(v).into()),
+                    Data::Bool(v) => ("|b1", v.iter().map(|&b| b as u8).collect::<Vec<u8>>().into()),
+                };
+                zip.write_all(&npy_header(descr, shape)).map_err(|e| err(&e))?;
+                zip.write_all(&bytes).map_err(|e| err(&e))?;
             }
-            zip.zip_writer().finish().map_err(|e| anyhow!("cannot write {}: {e}", path.display()))?;
+            zip.finish().map_err(|e| err(&e))?;
         }
         out.commit()
     }
+}
+
+/// The header of a version 1.0 `.npy` file: magic, version, and the
+/// dictionary padded with spaces to a multiple of 64 bytes.
+fn npy_header(descr: &str, shape: &[u64]) -> Vec<u8> {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let shape = match dims.len() {
+        1 => format!("({},)", dims[0]),
+        _ => format!("({})", dims.join(", ")),
+    };
+    let mut dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    let unpadded = 10 + dict.len() + 1;
+    dict.push_str(&" ".repeat((64 - unpadded % 64) % 64));
+    dict.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+    out.extend_from_slice(dict.as_bytes());
+    out
 }
 
 /// Reads arrays from an `.npz` file, checking names and shapes.
