@@ -6,6 +6,7 @@ pub mod collect;
 pub mod commands;
 pub mod config;
 pub mod data;
+pub mod diffusion;
 pub mod env;
 pub mod flow;
 pub mod io;

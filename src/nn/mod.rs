@@ -1,6 +1,13 @@
-//! Shared neural-network code (layers used by several stages will live
-//! here). For now: choosing the compute device.
+//! Shared neural-network code: the compute device, LoRA-wrapped linear
+//! layers, multi-head attention with an optional context (cross-attention),
+//! and sinusoidal embeddings. Stages build their models from these.
 
+mod attention;
 mod device;
+mod embedding;
+mod lora;
 
+pub use attention::{Attention, AttentionConfig};
 pub use device::{device, ComputeDevice};
+pub use embedding::{sincos_2d, sinusoidal, sinusoidal_tensor};
+pub use lora::{LoraLinear, LoraLinearConfig};
