@@ -207,3 +207,43 @@ fn a_point_hidden_behind_another_body_is_invisible() {
     assert!(!tp.visible, "a table point under the mug is hidden");
     assert!((tp.u - u as f32).abs() < 1e-3 && (tp.v - v as f32).abs() < 1e-3, "the table point stays put");
 }
+
+#[test]
+fn dataset_reader_names_missing_truncated_and_misshapen_files() {
+    let dir = scratch("reader");
+    let cfg = tiny_config(&dir, "sphere", 2);
+    let out = dir.join("d");
+    collect(&cfg, &out, 1);
+    let ds = Dataset::open(&out).unwrap();
+    assert_eq!(ds.len(), 2);
+    let sample = ds.sample(0).unwrap();
+    assert_eq!(sample.flow.shape(), [3, 8, 12, 12]);
+    assert_eq!(sample.entry.text, "Put the red mug onto the green plate.");
+    let batches = ds.batches(1, 7, &[0, 1]);
+    assert_eq!(batches.len(), 2);
+    assert_eq!(batches, ds.batches(1, 7, &[0, 1]), "seeded batches repeat");
+
+    // Truncated: keep the first half of the bytes.
+    let p0 = ds.path_of(0);
+    let bytes = std::fs::read(&p0).unwrap();
+    std::fs::write(&p0, &bytes[..bytes.len() / 2]).unwrap();
+    let err = format!("{:#}", ds.episode(0).unwrap_err());
+    assert!(err.contains(p0.file_name().unwrap().to_str().unwrap()), "{err}");
+
+    // Misshapen: an episode whose flow has another shape than the manifest says.
+    let p1 = ds.path_of(1);
+    let mut ep = EpisodeArrays::load(&p1).unwrap();
+    ep.flow = genflow::flow::Flow { t: 4, h: 12, w: 12, data: vec![0.0; 3 * 4 * 144] };
+    ep.flow_frame_index.truncate(4);
+    ep.save(&p1).unwrap();
+    let err = format!("{:#}", ds.episode(1).unwrap_err());
+    assert!(err.contains(p1.file_name().unwrap().to_str().unwrap()) && err.contains("manifest"), "{err}");
+
+    // Missing.
+    std::fs::remove_file(&p1).unwrap();
+    let err = format!("{:#}", ds.episode(1).unwrap_err());
+    assert!(err.contains(p1.file_name().unwrap().to_str().unwrap()) && err.contains("does not exist"), "{err}");
+    let err = format!("{:#}", Dataset::open(dir.join("nowhere")).err().unwrap());
+    assert!(err.contains("nowhere") && err.contains("manifest.json"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

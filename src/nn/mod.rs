@@ -6,8 +6,10 @@ mod attention;
 mod device;
 mod embedding;
 mod lora;
+mod resblock;
 
 pub use attention::{Attention, AttentionConfig};
 pub use device::{device, ComputeDevice};
 pub use embedding::{sincos_2d, sinusoidal, sinusoidal_tensor};
 pub use lora::{LoraLinear, LoraLinearConfig};
+pub use resblock::{conv3x3, group_norm, ResBlock};

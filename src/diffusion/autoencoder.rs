@@ -1,0 +1,180 @@
+//! The flow autoencoder: a KL autoencoder in the style of Stable
+//! Diffusion's, on one flow frame (3 x H x W: u, v normalised to [-1, 1],
+//! visibility), downsampling by 2^levels to a small latent (4 x 4 x 4 for
+//! 32 x 32 and three levels). Loss: reconstruction + kl_weight * KL.
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, ConvTranspose2d, ConvTranspose2dConfig};
+use burn::nn::GroupNorm;
+use burn::tensor::activation::silu;
+use burn::tensor::{Device, Distribution, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::nn::{conv3x3, group_norm, ResBlock};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AutoencoderConfig {
+    /// Channels of the first level; each further level doubles up to 4x.
+    pub channels: usize,
+    /// Halvings of the spatial size (3: 32 -> 4).
+    pub levels: usize,
+    /// Latent channels.
+    pub latent_channels: usize,
+    pub kl_weight: f64,
+}
+
+#[derive(Module, Debug)]
+pub struct Encoder {
+    pub conv_in: Conv2d,
+    pub blocks: Vec<ResBlock>,
+    pub downs: Vec<Conv2d>,
+    pub mid: ResBlock,
+    pub norm_out: GroupNorm,
+    pub conv_out: Conv2d,
+}
+
+#[derive(Module, Debug)]
+pub struct Decoder {
+    pub conv_in: Conv2d,
+    pub mid: ResBlock,
+    pub ups: Vec<ConvTranspose2d>,
+    pub blocks: Vec<ResBlock>,
+    pub norm_out: GroupNorm,
+    pub conv_out: Conv2d,
+}
+
+#[derive(Module, Debug)]
+pub struct Autoencoder {
+    pub encoder: Encoder,
+    pub decoder: Decoder,
+    pub latent_channels: usize,
+}
+
+/// The parts of one autoencoder pass that the loss needs.
+pub struct AutoencoderOutput {
+    pub reconstruction: Tensor<4>,
+    pub mean: Tensor<4>,
+    pub logvar: Tensor<4>,
+}
+
+impl AutoencoderConfig {
+    fn width(&self, level: usize) -> usize {
+        self.channels * (1 << level.min(2))
+    }
+
+    pub fn init(&self, device: &Device) -> Autoencoder {
+        let c = |l| self.width(l);
+        let top = c(self.levels);
+        let encoder = Encoder {
+            conv_in: conv3x3(3, c(0), 1, device),
+            blocks: (0..self.levels).map(|l| ResBlock::new(c(l), c(l + 1), 0, device)).collect(),
+            downs: (0..self.levels).map(|l| conv3x3(c(l + 1), c(l + 1), 2, device)).collect(),
+            mid: ResBlock::new(top, top, 0, device),
+            norm_out: group_norm(top, device),
+            conv_out: conv3x3(top, 2 * self.latent_channels, 1, device),
+        };
+        let decoder = Decoder {
+            conv_in: conv3x3(self.latent_channels, top, 1, device),
+            mid: ResBlock::new(top, top, 0, device),
+            ups: (0..self.levels)
+                .rev()
+                .map(|l| ConvTranspose2dConfig::new([c(l + 1), c(l + 1)], [4, 4]).with_stride([2, 2]).with_padding([1, 1]).init(device))
+                .collect(),
+            blocks: (0..self.levels).rev().map(|l| ResBlock::new(c(l + 1), c(l), 0, device)).collect(),
+            norm_out: group_norm(c(0), device),
+            conv_out: conv3x3(c(0), 3, 1, device),
+        };
+        Autoencoder { encoder, decoder, latent_channels: self.latent_channels }
+    }
+}
+
+impl Encoder {
+    /// [B, 3, H, W] -> (mean, logvar), each [B, z, H / 2^levels, W / 2^levels].
+    pub fn forward(&self, x: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+        let mut h = self.conv_in.forward(x);
+        for (block, down) in self.blocks.iter().zip(&self.downs) {
+            h = down.forward(block.forward(h, None));
+        }
+        let h = self.conv_out.forward(silu(self.norm_out.forward(self.mid.forward(h, None))));
+        let z = h.dims()[1] / 2;
+        let mean = h.clone().narrow(1, 0, z);
+        let logvar = h.narrow(1, z, z).clamp(-30.0, 20.0);
+        (mean, logvar)
+    }
+}
+
+impl Decoder {
+    pub fn forward(&self, z: Tensor<4>) -> Tensor<4> {
+        let mut h = self.mid.forward(self.conv_in.forward(z), None);
+        for (up, block) in self.ups.iter().zip(&self.blocks) {
+            h = block.forward(up.forward(h), None);
+        }
+        self.conv_out.forward(silu(self.norm_out.forward(h)))
+    }
+}
+
+impl Autoencoder {
+    /// Encodes to the latent mean (deterministic, for the diffusion model).
+    pub fn encode(&self, x: Tensor<4>) -> Tensor<4> {
+        self.encoder.forward(x).0
+    }
+
+    pub fn decode(&self, z: Tensor<4>) -> Tensor<4> {
+        self.decoder.forward(z)
+    }
+
+    /// A training pass: sample the latent with the reparameterisation trick.
+    pub fn forward(&self, x: Tensor<4>) -> AutoencoderOutput {
+        let (mean, logvar) = self.encoder.forward(x);
+        let noise = Tensor::random(mean.dims(), Distribution::Normal(0.0, 1.0), &mean.device());
+        let z = mean.clone() + noise * logvar.clone().mul_scalar(0.5).exp();
+        AutoencoderOutput { reconstruction: self.decoder.forward(z), mean, logvar }
+    }
+
+    /// Mean squared reconstruction error + kl_weight * KL(q(z|x) || N(0, I)),
+    /// the KL averaged per latent element.
+    pub fn loss(&self, x: Tensor<4>, kl_weight: f64) -> (Tensor<1>, AutoencoderOutput) {
+        let out = self.forward(x.clone());
+        let recon = (out.reconstruction.clone() - x).powi_scalar(2).mean();
+        let kl = (out.mean.clone().powi_scalar(2) + out.logvar.clone().exp() - out.logvar.clone() - 1.0).mean().mul_scalar(0.5);
+        (recon + kl.mul_scalar(kl_weight as f32), out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::optim::{AdamWConfig, GradientsParams};
+
+    fn config() -> AutoencoderConfig {
+        AutoencoderConfig { channels: 8, levels: 3, latent_channels: 4, kl_weight: 1e-6 }
+    }
+
+    #[test]
+    fn shapes_follow_the_levels() {
+        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 0).unwrap();
+        let ae = config().init(&device);
+        let x = Tensor::<4>::random([2, 3, 32, 32], Distribution::Uniform(-1.0, 1.0), &device);
+        let z = ae.encode(x.clone());
+        assert_eq!(z.dims(), [2, 4, 4, 4]);
+        assert_eq!(ae.decode(z).dims(), [2, 3, 32, 32]);
+    }
+
+    #[test]
+    fn a_few_steps_on_a_fixed_batch_lower_the_loss() {
+        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 1).unwrap().autodiff();
+        let mut ae = config().init(&device);
+        let x = Tensor::<4>::random([4, 3, 32, 32], Distribution::Uniform(-1.0, 1.0), &device);
+        let mut opt = AdamWConfig::new().init();
+        let first: f32 = ae.loss(x.clone(), 1e-6).0.into_scalar();
+        let mut last = first;
+        for _ in 0..15 {
+            let (loss, _) = ae.loss(x.clone(), 1e-6);
+            last = loss.clone().into_scalar();
+            let grads = GradientsParams::from_grads(loss.backward(), &ae);
+            ae = opt.step(2e-3, ae, grads);
+        }
+        assert!(last < first * 0.8, "loss {first} -> {last}");
+    }
+}
