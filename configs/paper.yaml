@@ -26,3 +26,38 @@ collect:
   workers: 2
   tracker: oracle
   shadows: true
+flow:
+  model:
+    autoencoder:
+      channels: 16           # first level; doubles per level up to 4x
+      levels: 3              # 32x32 flow frame -> 4x4 latent
+      latent_channels: 4
+      kl_weight: 1.0e-6
+    unet:
+      channels: 128
+      multipliers: [1, 2]    # 4x4 and 2x2 latent resolutions
+      heads: 8
+      motion_heads: 8
+      lora_rank: 128         # the paper: 128
+      lora_alpha: 128.0
+    conditioning:
+      dim: 256
+      vocab: 512             # hash buckets of genflow's word tokenizer
+      max_words: 12
+      patch: 32              # first-frame patches, pixels (480 / 32 = 15 x 15)
+      keypoint_stride: 1     # every grid point is a keypoint token
+    ddim_steps: 25
+    guidance: 8.0
+  vae: {steps: 20000, lr: 1.0e-4, batch: 64}
+  decoder: {steps: 20000, lr: 5.0e-5, batch: 64}   # the paper: 400 epochs at 5e-5
+  spatial: {steps: 20000, lr: 1.0e-4, batch: 32}
+  motion: {steps: 20000, lr: 1.0e-4, batch: 8}     # the paper: 300 epochs at 1e-4
+  joint: {steps: 20000, lr: 1.0e-4, batch: 8}
+  weight_decay: 1.0e-2
+  beta1: 0.9
+  beta2: 0.999
+  epsilon: 1.0e-8
+  cond_drop: 0.1
+  holdout_every: 10          # every 10th episode is held out
+  val_every: 500
+  checkpoint_every: 1000

@@ -26,3 +26,38 @@ collect:
   workers: 2
   tracker: oracle
   shadows: true
+flow:
+  model:
+    autoencoder:
+      channels: 16           # first level; doubles per level up to 4x
+      levels: 3              # 32x32 flow frame -> 4x4 latent
+      latent_channels: 4
+      kl_weight: 1.0e-6
+    unet:
+      channels: 32
+      multipliers: [1, 2]    # 4x4 and 2x2 latent resolutions
+      heads: 4
+      motion_heads: 4
+      lora_rank: 8           # the paper: 128
+      lora_alpha: 8.0
+    conditioning:
+      dim: 64
+      vocab: 512             # hash buckets of genflow's word tokenizer
+      max_words: 12
+      patch: 16              # first-frame patches, pixels
+      keypoint_stride: 4     # every 4th grid row/column as keypoint tokens (1: all 1024)
+    ddim_steps: 25
+    guidance: 3.0
+  vae: {steps: 600, lr: 1.0e-3, batch: 32}
+  decoder: {steps: 200, lr: 5.0e-4, batch: 32}
+  spatial: {steps: 800, lr: 5.0e-4, batch: 16}
+  motion: {steps: 600, lr: 3.0e-4, batch: 4}
+  joint: {steps: 600, lr: 3.0e-4, batch: 4}
+  weight_decay: 1.0e-2
+  beta1: 0.9
+  beta2: 0.999
+  epsilon: 1.0e-8
+  cond_drop: 0.1
+  holdout_every: 10          # every 10th episode is held out
+  val_every: 50
+  checkpoint_every: 100

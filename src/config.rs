@@ -17,6 +17,7 @@ pub struct Config {
     pub seed: u64,
     pub envs: EnvsConfig,
     pub collect: crate::collect::CollectConfig,
+    pub flow: crate::diffusion::TrainFlowConfig,
 }
 
 /// Defaults for the `envs` and `render` commands.

@@ -69,6 +69,54 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
+    /// Train the flow model (autoencoder, then UNet with motion modules and LoRA).
+    TrainFlow {
+        /// Dataset written by `collect`.
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Run folder (resumes when it holds an unfinished run).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "all")]
+        stage: genflow::diffusion::Stage,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: genflow::nn::ComputeDevice,
+        #[arg(long)]
+        seed: Option<u64>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Generate a flow with a trained flow model.
+    Generate {
+        /// A train-flow run folder.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[command(flatten)]
+        env: EnvArgs,
+        /// Condition from files instead of a seeded reset: the first frame (PNG)...
+        #[arg(long, requires = "text")]
+        image: Option<PathBuf>,
+        /// ...its text description...
+        #[arg(long, requires = "image")]
+        text: Option<String>,
+        /// ...and the grid keypoints (.npy, [H*W, 2] pixels; default: a grid over the whole image).
+        #[arg(long, requires = "image")]
+        keypoints: Option<PathBuf>,
+        /// Output .npz (a .png and a .gif of the tracks go beside it).
+        #[arg(long, default_value = "flow.npz")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: genflow::nn::ComputeDevice,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Evaluate a trained model.
+    Eval {
+        #[command(subcommand)]
+        command: EvalCommand,
+        #[command(flatten)]
+        common: Common,
+    },
     /// Render one expert episode as a GIF, or a dataset episode's flow.
     Render {
         #[command(flatten)]
@@ -140,6 +188,21 @@ enum EnvsCommand {
         /// Output .npz with robot state, object poses and success per step.
         #[arg(long)]
         dump: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum EvalCommand {
+    /// Generated versus true flows on the run's held-out episodes.
+    Flow {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        dataset: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: genflow::nn::ComputeDevice,
     },
 }
 
@@ -233,6 +296,23 @@ fn run(cli: Cli) -> Result<()> {
             }
             cfg.validate_collect()?;
             genflow::collect::run(&cfg.collect, seed.unwrap_or(cfg.seed), noise(&cfg), &out, common.json).map(|_| ())
+        }
+        Command::TrainFlow { dataset, out, stage, device, seed, common } => {
+            let cfg = Config::load(common.config.as_deref())?;
+            let rows = genflow::diffusion::train(&cfg.flow, &dataset, &out, stage, device, seed.unwrap_or(cfg.seed), common.json)?;
+            commands::train::summarise(&rows, &out, common.json)
+        }
+        Command::Generate { checkpoint, env, image, text, keypoints, out, device, common } => {
+            let cfg = Config::load(common.config.as_deref())?;
+            let r = resolve(&cfg, &env);
+            let source = match (&image, &text) {
+                (Some(image), Some(text)) => commands::flow::Source::Files { image, text, keypoints: keypoints.as_deref() },
+                _ => commands::flow::Source::Reset { task: &r.task, robot: r.robot, seed: r.seed },
+            };
+            commands::flow::generate(&checkpoint, source, r.seed, &out, device, common.json)
+        }
+        Command::Eval { command: EvalCommand::Flow { checkpoint, dataset, seed, device }, common } => {
+            commands::flow::eval(&checkpoint, &dataset, seed, device, common.json)
         }
         Command::Render { dataset: Some(dataset), episode, out, common, .. } => {
             commands::render::dataset_episode(&dataset, episode.unwrap_or(0), &out, common.json)

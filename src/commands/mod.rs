@@ -3,7 +3,9 @@
 
 pub mod bench;
 pub mod envs;
+pub mod flow;
 pub mod render;
+pub mod train;
 
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};

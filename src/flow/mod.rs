@@ -6,10 +6,12 @@ mod detector;
 mod draw;
 mod filters;
 mod grid;
+mod metrics;
 mod tensor;
 
 pub use detector::{BBox, Detector, SegmentationDetector};
 pub use draw::{draw_tracks, time_colour};
 pub use filters::{moving_mask, sample_points, segment_mask, FilterConfig, SegmentRule};
 pub use grid::grid_in_box;
+pub use metrics::{apply_displacement, delta_flow, flow_errors, mean_displacement, zero_motion, FlowErrors};
 pub use tensor::{resample_indices, Flow};

@@ -3,7 +3,9 @@
 mod atomic;
 mod gif;
 mod npz;
+mod plot;
 
 pub use atomic::{write_atomic, AtomicFile};
 pub use gif::write_gif;
+pub use plot::line_plot_png;
 pub use npz::{read_npy_f64, write_npy_f64, Npz, NpzReader};

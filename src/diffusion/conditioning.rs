@@ -1,0 +1,179 @@
+//! The conditions of the flow model, each its own module so that pretrained
+//! weights could be loaded into it later: genflow's tokenizer and small text
+//! encoder (CLIP cannot be fetched here), a patch encoder of the first RGB
+//! frame, and one token per initial keypoint (2-D sin-cos of its (u, v),
+//! then a linear layer). Their tokens, concatenated, are the context of the
+//! UNet's cross-attention.
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::tensor::activation::gelu;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::nn::{sincos_2d, Attention, AttentionConfig};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConditioningConfig {
+    /// Width of every context token.
+    pub dim: usize,
+    /// Hash buckets of the word tokenizer.
+    pub vocab: usize,
+    /// Longest text, in words.
+    pub max_words: usize,
+    /// Side of the square patches of the first frame, pixels.
+    pub patch: usize,
+    /// Use every k-th grid row and column as keypoint tokens (1: all of them).
+    pub keypoint_stride: usize,
+}
+
+/// genflow's tokenizer: lower-cased words (letters and digits), each hashed
+/// (FNV-1a) into `vocab - 1` buckets; id 0 pads.
+pub fn tokenize(text: &str, vocab: usize, max_words: usize) -> Vec<i64> {
+    let mut ids: Vec<i64> = text
+        .to_lowercase()
+        .split(|c: char| !c.is_alphanumeric())
+        .filter(|w| !w.is_empty())
+        .take(max_words)
+        .map(|w| {
+            let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+            for b in w.bytes() {
+                h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+            1 + (h % (vocab as u64 - 1)) as i64
+        })
+        .collect();
+    ids.resize(max_words, 0);
+    ids
+}
+
+#[derive(Module, Debug)]
+pub struct TextEncoder {
+    pub embed: Embedding,
+    pub position: Embedding,
+    pub norm: LayerNorm,
+    pub attention: Attention,
+    pub ff: Linear,
+}
+
+#[derive(Module, Debug)]
+pub struct ImageEncoder {
+    pub patchify: Conv2d,
+    pub position: Embedding,
+    pub norm: LayerNorm,
+}
+
+#[derive(Module, Debug)]
+pub struct KeypointEncoder {
+    pub proj: Linear,
+    pub dim: usize,
+}
+
+#[derive(Module, Debug)]
+pub struct Conditioning {
+    pub text: TextEncoder,
+    pub image: ImageEncoder,
+    pub keypoints: KeypointEncoder,
+    pub vocab: usize,
+    pub max_words: usize,
+    pub keypoint_stride: usize,
+}
+
+impl ConditioningConfig {
+    pub fn init(&self, image_size: usize, device: &Device) -> Conditioning {
+        let d = self.dim;
+        let patches = (image_size / self.patch).pow(2);
+        Conditioning {
+            text: TextEncoder {
+                embed: EmbeddingConfig::new(self.vocab, d).init(device),
+                position: EmbeddingConfig::new(self.max_words, d).init(device),
+                norm: LayerNormConfig::new(d).init(device),
+                attention: AttentionConfig::new(d, 4).init(device),
+                ff: LinearConfig::new(d, d).init(device),
+            },
+            image: ImageEncoder {
+                patchify: Conv2dConfig::new([3, d], [self.patch, self.patch]).with_stride([self.patch, self.patch]).init(device),
+                position: EmbeddingConfig::new(patches.max(1), d).init(device),
+                norm: LayerNormConfig::new(d).init(device),
+            },
+            keypoints: KeypointEncoder { proj: LinearConfig::new(d, d).init(device), dim: d },
+            vocab: self.vocab,
+            max_words: self.max_words,
+            keypoint_stride: self.keypoint_stride.max(1),
+        }
+    }
+}
+
+fn positions(n: usize, batch: usize, device: &Device) -> Tensor<2, Int> {
+    let ids: Vec<i64> = (0..batch).flat_map(|_| 0..n as i64).collect();
+    Tensor::from_data(TensorData::new(ids, [batch, n]), device)
+}
+
+impl Conditioning {
+    /// Text tokens [B, max_words, dim].
+    pub fn encode_text(&self, texts: &[&str], device: &Device) -> Tensor<3> {
+        let ids: Vec<i64> = texts.iter().flat_map(|t| tokenize(t, self.vocab, self.max_words)).collect();
+        let ids = Tensor::<2, Int>::from_data(TensorData::new(ids, [texts.len(), self.max_words]), device);
+        let x = self.text.embed.forward(ids) + self.text.position.forward(positions(self.max_words, texts.len(), device));
+        let x = x.clone() + self.text.attention.forward(self.text.norm.forward(x), None);
+        x.clone() + gelu(self.text.ff.forward(x))
+    }
+
+    /// Image tokens [B, patches, dim] of first frames [B, 3, S, S] in [-1, 1].
+    pub fn encode_image(&self, images: Tensor<4>) -> Tensor<3> {
+        let p = self.image.patchify.forward(images);
+        let [b, d, h, w] = p.dims();
+        let device = p.device();
+        let tokens = p.reshape([b, d, h * w]).swap_dims(1, 2);
+        self.image.norm.forward(tokens + self.image.position.forward(positions(h * w, b, &device)))
+    }
+
+    /// Keypoint tokens [B, K, dim] of first-frame keypoints (u, v in [-1, 1]),
+    /// each batch item's points given row-major on an H x W grid.
+    pub fn encode_keypoints(&self, points: &[Vec<[f32; 2]>], grid_w: usize, device: &Device) -> Tensor<3> {
+        let s = self.keypoint_stride;
+        let picked: Vec<Vec<[f32; 2]>> = points
+            .iter()
+            .map(|p| p.iter().enumerate().filter(|(i, _)| (i / grid_w) % s == 0 && (i % grid_w) % s == 0).map(|(_, q)| *q).collect())
+            .collect();
+        let k = picked[0].len();
+        let d = self.keypoints.dim;
+        let emb: Vec<f32> = picked.iter().flat_map(|p| sincos_2d(p, d, 8.0)).collect();
+        let x = Tensor::<3>::from_data(TensorData::new(emb, [points.len(), k, d]), device);
+        self.keypoints.proj.forward(x)
+    }
+
+    /// The whole context: text, image and keypoint tokens in one sequence.
+    pub fn context(&self, texts: &[&str], images: Tensor<4>, points: &[Vec<[f32; 2]>], grid_w: usize) -> Tensor<3> {
+        let device = images.device();
+        Tensor::cat(vec![self.encode_text(texts, &device), self.encode_image(images), self.encode_keypoints(points, grid_w, &device)], 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokenizer_is_word_level_and_padded() {
+        let a = tokenize("Put the red mug onto the green plate.", 512, 12);
+        assert_eq!(a.len(), 12);
+        assert_eq!(a[1], a[5], "'the' twice");
+        assert!(a[..8].iter().all(|&t| t > 0) && a[8..].iter().all(|&t| t == 0));
+        assert_eq!(a, tokenize("put THE red mug onto the green plate", 512, 12));
+    }
+
+    #[test]
+    fn context_concatenates_the_three_encoders() {
+        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 0).unwrap();
+        let cfg = ConditioningConfig { dim: 32, vocab: 256, max_words: 8, patch: 16, keypoint_stride: 4 };
+        let c = cfg.init(64, &device);
+        let images = Tensor::<4>::zeros([2, 3, 64, 64], &device);
+        let pts: Vec<Vec<[f32; 2]>> = (0..2).map(|_| (0..64).map(|i| [(i % 8) as f32 / 8.0, (i / 8) as f32 / 8.0]).collect()).collect();
+        let ctx = c.context(&["open the drawer", "fold the cloth"], images, &pts, 8);
+        // 8 words + 16 patches + 2 x 2 keypoints.
+        assert_eq!(ctx.dims(), [2, 8 + 16 + 4, 32]);
+    }
+}

@@ -1,0 +1,150 @@
+//! The flow model as a whole: the autoencoder that maps flow frames to
+//! latents, and the denoiser (conditioning encoders + UNet) that generates
+//! a sequence of latent frames with DDIM and classifier-free guidance.
+
+use burn::module::Module;
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use super::{guide, Autoencoder, AutoencoderConfig, Conditioning, ConditioningConfig, Scheduler, UNet, UNetConfig};
+use crate::flow::Flow;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlowModelConfig {
+    pub autoencoder: AutoencoderConfig,
+    pub unet: UNetConfig,
+    pub conditioning: ConditioningConfig,
+    /// DDIM steps and classifier-free guidance scale at generation time.
+    pub ddim_steps: usize,
+    pub guidance: f32,
+}
+
+/// The conditioning encoders and the UNet, trained together.
+#[derive(Module, Debug)]
+pub struct Denoiser {
+    pub conditioning: Conditioning,
+    pub unet: UNet,
+}
+
+impl FlowModelConfig {
+    pub fn init_autoencoder(&self, device: &Device) -> Autoencoder {
+        self.autoencoder.init(device)
+    }
+    pub fn init_denoiser(&self, image_size: usize, device: &Device) -> Denoiser {
+        Denoiser {
+            conditioning: self.conditioning.init(image_size, device),
+            unet: self.unet.init(self.autoencoder.latent_channels, self.conditioning.dim, device),
+        }
+    }
+}
+
+/// One flow's condition: the first frame, the text, the initial keypoints.
+#[derive(Clone, Debug)]
+pub struct Condition {
+    pub text: String,
+    /// [S, S, 3] RGB.
+    pub image: Vec<u8>,
+    pub size: usize,
+    /// Grid keypoints (u, v) in pixels, row-major H x W.
+    pub keypoints: Vec<[f32; 2]>,
+}
+
+/// Flow frames to and from the network's range: u and v divided by the
+/// image size into [-1, 1], visibility 0/1 to -1/1.
+pub fn normalise_flow(flow: &Flow, size: usize) -> Vec<f32> {
+    let n = flow.h * flow.w;
+    let plane = flow.t * n;
+    let mut out = vec![0f32; 3 * plane];
+    // [3, T, H, W] -> [T, 3, H, W]
+    for k in 0..flow.t {
+        for p in 0..n {
+            let (u, v, vis) = flow.at(k, p);
+            let fix = |x: f32| if x.is_finite() { (x / size as f32 * 2.0 - 1.0).clamp(-1.5, 1.5) } else { 0.0 };
+            out[(k * 3) * n + p] = fix(u);
+            out[(k * 3 + 1) * n + p] = fix(v);
+            out[(k * 3 + 2) * n + p] = if vis { 1.0 } else { -1.0 };
+        }
+    }
+    out
+}
+
+/// The inverse of `normalise_flow`, from [T, 3, H, W] values.
+pub fn denormalise_flow(values: &[f32], t: usize, h: usize, w: usize, size: usize) -> Flow {
+    let n = h * w;
+    let mut data = vec![0f32; 3 * t * n];
+    for k in 0..t {
+        for p in 0..n {
+            data[k * n + p] = (values[(k * 3) * n + p] + 1.0) / 2.0 * size as f32;
+            data[(t + k) * n + p] = (values[(k * 3 + 1) * n + p] + 1.0) / 2.0 * size as f32;
+            data[(2 * t + k) * n + p] = (values[(k * 3 + 2) * n + p] > 0.0) as u8 as f32;
+        }
+    }
+    Flow { t, h, w, data }
+}
+
+/// An RGB image [S, S, 3] as a [1, 3, S, S] tensor in [-1, 1].
+pub fn image_tensor(rgb: &[u8], size: usize, device: &Device) -> Tensor<4> {
+    let mut v = vec![0f32; 3 * size * size];
+    for (i, px) in rgb.chunks_exact(3).enumerate() {
+        for c in 0..3 {
+            v[c * size * size + i] = px[c] as f32 / 127.5 - 1.0;
+        }
+    }
+    Tensor::from_data(TensorData::new(v, [1, 3, size, size]), device)
+}
+
+/// Keypoints in pixels to [-1, 1].
+pub fn normalise_points(points: &[[f32; 2]], size: usize) -> Vec<[f32; 2]> {
+    points.iter().map(|p| [p[0] / size as f32 * 2.0 - 1.0, p[1] / size as f32 * 2.0 - 1.0]).collect()
+}
+
+impl Denoiser {
+    /// Context tokens for a batch of conditions (each with the same image size).
+    pub fn context(&self, conds: &[&Condition], grid_w: usize, device: &Device) -> Tensor<3> {
+        let images = Tensor::cat(conds.iter().map(|c| image_tensor(&c.image, c.size, device)).collect(), 0);
+        let texts: Vec<&str> = conds.iter().map(|c| c.text.as_str()).collect();
+        let points: Vec<Vec<[f32; 2]>> = conds.iter().map(|c| normalise_points(&c.keypoints, c.size)).collect();
+        self.conditioning.context(&texts, images, &points, grid_w)
+    }
+
+    /// Generates a flow of `t` frames on an `h` x `w` grid with DDIM and
+    /// classifier-free guidance; the same seed gives the same flow.
+    #[allow(clippy::too_many_arguments)]
+    pub fn generate(&self, autoencoder: &Autoencoder, cond: &Condition, t: usize, h: usize, w: usize, latent_scale: f32, steps: usize, guidance: f32, seed: u64, device: &Device) -> Flow {
+        let scheduler = Scheduler::stable_diffusion();
+        let zc = autoencoder.latent_channels;
+        let levels = autoencoder.encoder.downs.len();
+        let (lh, lw) = (h >> levels, w >> levels);
+        device.seed(seed);
+        let mut x = Tensor::<5>::random([1, t, zc, lh, lw], Distribution::Normal(0.0, 1.0), device);
+        let ctx = self.context(&[cond], w, device);
+        let null = ctx.zeros_like();
+        let both = Tensor::cat(vec![null, ctx], 0);
+        let ts = scheduler.ddim_timesteps(steps);
+        for (i, &step) in ts.iter().enumerate() {
+            let eps = self.unet.forward(Tensor::cat(vec![x.clone(), x.clone()], 0), &[step, step], both.clone(), true);
+            let uncond = eps.clone().narrow(0, 0, 1);
+            let condi = eps.narrow(0, 1, 1);
+            x = scheduler.ddim_step(x, guide(uncond, condi, guidance), step, ts.get(i + 1).copied());
+        }
+        let frames = autoencoder.decode(x.reshape([t, zc, lh, lw]).div_scalar(latent_scale));
+        let values: Vec<f32> = frames.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 frames");
+        denormalise_flow(&values, t, h, w, cond.size)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flow_normalisation_round_trips() {
+        let data: Vec<f32> = (0..3 * 2 * 4).map(|i| if i >= 16 { (i % 2) as f32 } else { i as f32 * 3.0 }).collect();
+        let flow = Flow { t: 2, h: 2, w: 2, data };
+        let back = denormalise_flow(&normalise_flow(&flow, 64), 2, 2, 2, 64);
+        for (a, b) in flow.data.iter().zip(&back.data) {
+            assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+        }
+    }
+}

@@ -1,0 +1,519 @@
+//! `genflow train-flow`: the training stages of the flow model.
+//!
+//! - `vae`: the autoencoder on single flow frames (reconstruction + KL).
+//! - `decoder`: the decoder fine-tuned with the encoder frozen (the paper's first step).
+//! - `spatial`: the conditioning encoders and the UNet without motion
+//!   modules, on single frames (it stands in for the pretrained Stable
+//!   Diffusion the paper starts from).
+//! - `motion`: motion modules (from scratch) and LoRA, spatial base frozen.
+//! - `joint`: after `vae`, the UNet with motion modules and everything trainable in one stage.
+//! - `all`: vae, decoder, spatial, motion in turn.
+//!
+//! A run folder holds the resolved config, `metrics.csv`, `loss.png`, the
+//! weights (`autoencoder.safetensors`, `denoiser.safetensors`, SafeTensors)
+//! and `state.json`. A killed run, started again, resumes from the last
+//! checkpoint (weights, stage, step; AdamW's moments restart). A NaN loss
+//! stops training with a message and leaves the last good checkpoint.
+
+use anyhow::{bail, Context, Result};
+use burn::module::Module;
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::{normalise_flow, Autoencoder, Condition, Denoiser, FlowModelConfig, Scheduler};
+use crate::data::{Dataset, FlowSample};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    Vae,
+    Decoder,
+    Spatial,
+    Motion,
+    Joint,
+    All,
+}
+
+impl Stage {
+    fn plan(self) -> Vec<Stage> {
+        match self {
+            Stage::All => vec![Stage::Vae, Stage::Decoder, Stage::Spatial, Stage::Motion],
+            Stage::Joint => vec![Stage::Vae, Stage::Joint],
+            s => vec![s],
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Vae => "vae",
+            Stage::Decoder => "decoder",
+            Stage::Spatial => "spatial",
+            Stage::Motion => "motion",
+            Stage::Joint => "joint",
+            Stage::All => "all",
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StageConfig {
+    pub steps: usize,
+    pub lr: f64,
+    pub batch: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainFlowConfig {
+    pub model: FlowModelConfig,
+    pub vae: StageConfig,
+    pub decoder: StageConfig,
+    pub spatial: StageConfig,
+    pub motion: StageConfig,
+    pub joint: StageConfig,
+    /// AdamW (the paper: weight decay 1e-2, betas (0.9, 0.999), eps 1e-8).
+    pub weight_decay: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub epsilon: f32,
+    /// Probability of dropping the condition in training (classifier-free guidance).
+    pub cond_drop: f64,
+    /// Every k-th episode is held out for validation.
+    pub holdout_every: usize,
+    pub val_every: usize,
+    pub checkpoint_every: usize,
+}
+
+impl TrainFlowConfig {
+    fn stage(&self, s: Stage) -> &StageConfig {
+        match s {
+            Stage::Vae => &self.vae,
+            Stage::Decoder => &self.decoder,
+            Stage::Spatial => &self.spatial,
+            Stage::Motion => &self.motion,
+            Stage::Joint | Stage::All => &self.joint,
+        }
+    }
+}
+
+/// Where a run stands; rewritten atomically with every checkpoint.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    pub completed: Vec<Stage>,
+    /// The stage under way and the steps it has done.
+    pub current: Option<(Stage, usize)>,
+    /// Latents are multiplied by this to have unit variance (set when the denoiser stages start).
+    pub latent_scale: Option<f32>,
+    pub image_size: usize,
+    pub t: usize,
+    pub h: usize,
+    pub w: usize,
+    pub train_episodes: Vec<usize>,
+    pub val_episodes: Vec<usize>,
+    pub dataset: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct MetricRow {
+    pub stage: Stage,
+    pub step: usize,
+    pub loss: f64,
+    pub val_loss: Option<f64>,
+    pub steps_per_s: f64,
+}
+
+/// The episodes of a dataset split into training and held-out ones.
+pub fn split(n: usize, holdout_every: usize) -> (Vec<usize>, Vec<usize>) {
+    if holdout_every < 2 || n < 2 {
+        return ((0..n).collect(), vec![]);
+    }
+    (0..n).partition(|i| (i % holdout_every) != holdout_every - 1)
+}
+
+pub struct Run {
+    pub dir: PathBuf,
+    pub state: RunState,
+    pub config: TrainFlowConfig,
+}
+
+impl Run {
+    pub fn open(dir: &Path) -> Result<Self> {
+        let state: RunState = serde_json::from_str(&std::fs::read_to_string(dir.join("state.json")).with_context(|| format!("{} is not a train-flow run (no state.json)", dir.display()))?)?;
+        let config: TrainFlowConfig = serde_json::from_str(&std::fs::read_to_string(dir.join("flow_config.json"))?)?;
+        Ok(Self { dir: dir.to_path_buf(), state, config })
+    }
+
+    pub fn load_autoencoder(&self, device: &Device) -> Result<Autoencoder> {
+        let mut ae = self.config.model.init_autoencoder(device);
+        load(&mut ae, &self.dir.join("autoencoder.safetensors"))?;
+        Ok(ae)
+    }
+
+    pub fn load_denoiser(&self, device: &Device) -> Result<Denoiser> {
+        let mut d = self.config.model.init_denoiser(self.state.image_size, device);
+        load(&mut d, &self.dir.join("denoiser.safetensors"))?;
+        Ok(d)
+    }
+}
+
+fn load<M: ModuleSnapshot>(m: &mut M, path: &Path) -> Result<()> {
+    if !path.is_file() {
+        bail!("checkpoint {} does not exist", path.display());
+    }
+    let mut store = SafetensorsStore::from_file(path);
+    m.load_from(&mut store).map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", path.display()))?;
+    Ok(())
+}
+
+fn save<M: ModuleSnapshot>(m: &M, path: &Path) -> Result<()> {
+    let tmp = path.with_extension("safetensors.tmp");
+    let mut store = SafetensorsStore::from_file(&tmp);
+    m.save_into(&mut store).map_err(|e| anyhow::anyhow!("cannot write {}: {e:?}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot move {} into place", tmp.display()))
+}
+
+/// In-memory training data: normalised flow frames and conditions.
+struct Data {
+    samples: Vec<FlowSample>,
+    /// Per episode: [T, 3, H, W] normalised values.
+    frames: Vec<Vec<f32>>,
+    t: usize,
+    h: usize,
+    w: usize,
+}
+
+impl Data {
+    fn load(ds: &Dataset, indices: &[usize]) -> Result<Self> {
+        let samples: Vec<FlowSample> = indices.iter().map(|&i| ds.sample(i)).collect::<Result<_>>()?;
+        let frames = samples.iter().map(|s| normalise_flow(&s.flow, s.size)).collect();
+        let m = &ds.manifest;
+        Ok(Self { samples, frames, t: m.t, h: m.h, w: m.w })
+    }
+
+    fn frame_len(&self) -> usize {
+        3 * self.h * self.w
+    }
+
+    /// Frames [B, 3, H, W]: (episode, frame) picks.
+    fn frames_tensor(&self, picks: &[(usize, usize)], device: &Device) -> Tensor<4> {
+        let n = self.frame_len();
+        let v: Vec<f32> = picks.iter().flat_map(|&(e, k)| self.frames[e][k * n..(k + 1) * n].iter().copied()).collect();
+        Tensor::from_data(TensorData::new(v, [picks.len(), 3, self.h, self.w]), device)
+    }
+
+    fn condition(&self, e: usize) -> Condition {
+        let s = &self.samples[e];
+        Condition {
+            text: s.entry.text.clone(),
+            image: s.first_frame.clone(),
+            size: s.size,
+            keypoints: s.keypoints.chunks(2).map(|p| [p[0], p[1]]).collect(),
+        }
+    }
+}
+
+/// Trains `stage` (and the stages before it that `all`/`joint` imply) into `dir`.
+pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, device_kind: crate::nn::ComputeDevice, seed: u64, json: bool) -> Result<Vec<MetricRow>> {
+    let ds = Dataset::open(dataset)?;
+    if ds.is_empty() {
+        bail!("{}: the dataset has no episodes", dataset.display());
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let cfg_path = dir.join("flow_config.json");
+    let mut state = if dir.join("state.json").exists() {
+        let old: TrainFlowConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path)?)?;
+        if &old != cfg {
+            bail!("{} was trained with another flow config; train into a new --out folder", dir.display());
+        }
+        let s: RunState = serde_json::from_str(&std::fs::read_to_string(dir.join("state.json"))?)?;
+        s
+    } else {
+        let (train_episodes, val_episodes) = split(ds.len(), cfg.holdout_every);
+        crate::io::write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
+        RunState {
+            image_size: ds.manifest.size,
+            t: ds.manifest.t,
+            h: ds.manifest.h,
+            w: ds.manifest.w,
+            train_episodes,
+            val_episodes,
+            dataset: dataset.display().to_string(),
+            ..Default::default()
+        }
+    };
+    let train_data = Data::load(&ds, &state.train_episodes)?;
+    let val_data = Data::load(&ds, &state.val_episodes)?;
+    let metrics_path = dir.join("metrics.csv");
+    let mut rows = read_metrics(&metrics_path);
+    let device = crate::nn::device(device_kind, seed)?;
+    for s in stage.plan() {
+        if state.completed.contains(&s) {
+            continue;
+        }
+        let start_step = match state.current {
+            Some((cur, step)) if cur == s => step,
+            _ => 0,
+        };
+        let ctx = StageRun { cfg, dir, s, data: &train_data, val: &val_data, device: &device, seed, json };
+        match s {
+            Stage::Vae | Stage::Decoder => ctx.autoencoder(&mut state, start_step, &mut rows)?,
+            _ => ctx.denoiser(&mut state, start_step, &mut rows)?,
+        }
+        state.completed.push(s);
+        state.current = None;
+        write_state(dir, &state)?;
+    }
+    write_metrics(&metrics_path, &rows)?;
+    Ok(rows)
+}
+
+struct StageRun<'a> {
+    cfg: &'a TrainFlowConfig,
+    dir: &'a Path,
+    s: Stage,
+    data: &'a Data,
+    val: &'a Data,
+    device: &'a Device,
+    seed: u64,
+    json: bool,
+}
+
+fn write_state(dir: &Path, state: &RunState) -> Result<()> {
+    crate::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())
+}
+
+fn read_metrics(path: &Path) -> Vec<MetricRow> {
+    let Ok(text) = std::fs::read_to_string(path) else { return vec![] };
+    text.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let stage = serde_json::from_str(&format!("\"{}\"", f.first()?)).ok()?;
+            Some(MetricRow { stage, step: f.get(1)?.parse().ok()?, loss: f.get(2)?.parse().ok()?, val_loss: f.get(3)?.parse().ok(), steps_per_s: f.get(4)?.parse().ok()? })
+        })
+        .collect()
+}
+
+fn write_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
+    let mut text = String::from("stage,step,loss,val_loss,steps_per_s\n");
+    for r in rows {
+        let val = r.val_loss.map(|v| v.to_string()).unwrap_or_default();
+        text.push_str(&format!("{},{},{},{},{:.3}\n", r.stage.name(), r.step, r.loss, val, r.steps_per_s));
+    }
+    crate::io::write_atomic(path, text.as_bytes())?;
+    let stages: Vec<Stage> = rows.iter().map(|r| r.stage).fold(vec![], |mut v, s| {
+        if !v.contains(&s) {
+            v.push(s)
+        }
+        v
+    });
+    let mut series = Vec::new();
+    let mut offset = 0.0;
+    for s in stages {
+        let pts: Vec<(f64, f64)> = rows.iter().filter(|r| r.stage == s).map(|r| (offset + r.step as f64, r.loss)).collect();
+        offset = pts.last().map_or(offset, |p| p.0);
+        series.push(pts);
+    }
+    crate::io::line_plot_png(&path.with_file_name("loss.png"), &series, true)
+}
+
+fn optimizer(cfg: &TrainFlowConfig) -> AdamWConfig {
+    AdamWConfig::new().with_weight_decay(cfg.weight_decay).with_beta_1(cfg.beta1).with_beta_2(cfg.beta2).with_epsilon(cfg.epsilon)
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    t.into_scalar::<f32>() as f64
+}
+
+impl StageRun<'_> {
+    fn bar(&self, steps: usize, start: usize) -> indicatif::ProgressBar {
+        let bar = crate::commands::progress(steps as u64, self.s.name());
+        bar.set_position(start as u64);
+        bar
+    }
+
+    fn rng(&self, step: usize) -> ChaCha8Rng {
+        ChaCha8Rng::seed_from_u64(self.seed ^ ((self.s as u64) << 56) ^ step as u64)
+    }
+
+    fn check(&self, loss: f64, step: usize) -> Result<()> {
+        if !loss.is_finite() {
+            bail!(
+                "the {} loss became {loss} at step {step}; stopped. The last good checkpoint is in {}",
+                self.s.name(),
+                self.dir.display()
+            );
+        }
+        Ok(())
+    }
+
+    fn autoencoder(&self, state: &mut RunState, start: usize, rows: &mut Vec<MetricRow>) -> Result<()> {
+        let sc = self.cfg.stage(self.s);
+        let ad = self.device.clone().autodiff();
+        let path = self.dir.join("autoencoder.safetensors");
+        let mut ae = self.cfg.model.init_autoencoder(&ad);
+        if start > 0 || self.s == Stage::Decoder {
+            load(&mut ae, &path).context("the autoencoder to continue from")?;
+        }
+        if self.s == Stage::Decoder {
+            ae.encoder = ae.encoder.no_grad();
+        }
+        let mut opt = optimizer(self.cfg).init();
+        let bar = self.bar(sc.steps, start);
+        let t0 = Instant::now();
+        let frames_per_ep = self.data.t;
+        for step in start..sc.steps {
+            let mut rng = self.rng(step);
+            let picks: Vec<(usize, usize)> = (0..sc.batch).map(|_| (rng.random_range(0..self.data.samples.len()), rng.random_range(0..frames_per_ep))).collect();
+            ad.seed(self.seed.wrapping_add(step as u64));
+            let (loss, _) = ae.loss(self.data.frames_tensor(&picks, &ad), self.cfg.model.autoencoder.kl_weight);
+            let value = scalar(loss.clone());
+            self.check(value, step)?;
+            let grads = GradientsParams::from_grads(loss.backward(), &ae);
+            ae = opt.step(sc.lr, ae, grads);
+            let done = step + 1;
+            bar.set_position(done as u64);
+            bar.set_message(format!("{} {value:.4}", self.s.name()));
+            let last = done == sc.steps;
+            if done % self.cfg.val_every == 0 || last {
+                let val = self.validate_ae(&ae.valid());
+                rows.push(MetricRow { stage: self.s, step: done, loss: value, val_loss: val, steps_per_s: (done - start) as f64 / t0.elapsed().as_secs_f64() });
+                self.report(rows.last().unwrap());
+            }
+            if done % self.cfg.checkpoint_every == 0 || last {
+                save(&ae.valid(), &path)?;
+                state.current = Some((self.s, done));
+                write_state(self.dir, state)?;
+                write_metrics(&self.dir.join("metrics.csv"), rows)?;
+            }
+        }
+        bar.finish_and_clear();
+        Ok(())
+    }
+
+    fn validate_ae(&self, ae: &Autoencoder) -> Option<f64> {
+        if self.val.samples.is_empty() {
+            return None;
+        }
+        let picks: Vec<(usize, usize)> = (0..self.val.samples.len()).flat_map(|e| [(e, 0), (e, self.val.t / 2), (e, self.val.t - 1)]).collect();
+        let x = self.val.frames_tensor(&picks, self.device);
+        let recon = ae.decode(ae.encode(x.clone()));
+        Some(scalar((recon - x).powi_scalar(2).mean()))
+    }
+
+    fn report(&self, r: &MetricRow) {
+        if !self.json {
+            tracing::info!(stage = r.stage.name(), step = r.step, loss = r.loss, val = ?r.val_loss, "train-flow");
+        }
+    }
+
+    /// Latents of episodes' frames [B, T', z, h, w] with the frozen autoencoder.
+    fn latents(&self, ae: &Autoencoder, data: &Data, picks: &[(usize, Vec<usize>)], scale: f32) -> Tensor<5> {
+        let flat: Vec<(usize, usize)> = picks.iter().flat_map(|(e, ks)| ks.iter().map(move |&k| (*e, k))).collect();
+        let z = ae.encode(data.frames_tensor(&flat, self.device)).mul_scalar(scale);
+        let [_, c, h, w] = z.dims();
+        z.reshape([picks.len(), picks[0].1.len(), c, h, w])
+    }
+
+    fn denoiser(&self, state: &mut RunState, start: usize, rows: &mut Vec<MetricRow>) -> Result<()> {
+        let sc = self.cfg.stage(self.s);
+        let ad = self.device.clone().autodiff();
+        let ae = {
+            let mut a = self.cfg.model.init_autoencoder(self.device);
+            load(&mut a, &self.dir.join("autoencoder.safetensors")).context("the trained autoencoder (train the vae stage first)")?;
+            a
+        };
+        let scale = match state.latent_scale {
+            Some(s) => s,
+            None => {
+                let picks: Vec<(usize, Vec<usize>)> = (0..self.data.samples.len().min(16)).map(|e| (e, (0..self.data.t).collect())).collect();
+                let z = self.latents(&ae, self.data, &picks, 1.0);
+                let mean = scalar(z.clone().mean());
+                let std = (scalar(z.powi_scalar(2).mean()) - mean * mean).max(0.0).sqrt().max(1e-6);
+                let s = (1.0 / std) as f32;
+                state.latent_scale = Some(s);
+                s
+            }
+        };
+        let path = self.dir.join("denoiser.safetensors");
+        let mut model = self.cfg.model.init_denoiser(state.image_size, &ad);
+        if start > 0 || matches!(self.s, Stage::Motion) {
+            load(&mut model, &path).context("the denoiser to continue from (train the spatial stage first)")?;
+        }
+        let motion = matches!(self.s, Stage::Motion | Stage::Joint);
+        if self.s == Stage::Motion {
+            model.unet = model.unet.freeze_spatial();
+            model.conditioning = model.conditioning.no_grad();
+        }
+        let scheduler = Scheduler::stable_diffusion();
+        let mut opt = optimizer(self.cfg).init();
+        let bar = self.bar(sc.steps, start);
+        let t0 = Instant::now();
+        for step in start..sc.steps {
+            let mut rng = self.rng(step);
+            let eps: Vec<usize> = (0..sc.batch).map(|_| rng.random_range(0..self.data.samples.len())).collect();
+            let picks: Vec<(usize, Vec<usize>)> = eps.iter().map(|&e| (e, if motion { (0..self.data.t).collect() } else { vec![rng.random_range(0..self.data.t)] })).collect();
+            let z = self.latents(&ae, self.data, &picks, scale);
+            let z = Tensor::<5>::from_data(z.into_data(), &ad);
+            let ts: Vec<usize> = (0..sc.batch).map(|_| rng.random_range(0..scheduler.steps())).collect();
+            let keep: Vec<f32> = (0..sc.batch).map(|_| if rng.random::<f64>() < self.cfg.cond_drop { 0.0 } else { 1.0 }).collect();
+            ad.seed(self.seed.wrapping_add(step as u64));
+            let noise = Tensor::<5>::random(z.dims(), Distribution::Normal(0.0, 1.0), &ad);
+            let x_t = scheduler.add_noise(z, noise.clone(), &ts);
+            let conds: Vec<Condition> = eps.iter().map(|&e| self.data.condition(e)).collect();
+            let refs: Vec<&Condition> = conds.iter().collect();
+            let ctx = model.context(&refs, self.data.w, &ad);
+            let [b, m, d] = ctx.dims();
+            let ctx = ctx * Tensor::<1>::from_data(TensorData::new(keep, [b]), &ad).reshape([b, 1, 1]);
+            let _ = (m, d);
+            let pred = model.unet.forward(x_t, &ts, ctx, motion);
+            let loss = (pred - noise).powi_scalar(2).mean();
+            let value = scalar(loss.clone());
+            self.check(value, step)?;
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = opt.step(sc.lr, model, grads);
+            let done = step + 1;
+            bar.set_position(done as u64);
+            bar.set_message(format!("{} {value:.4}", self.s.name()));
+            let last = done == sc.steps;
+            if done % self.cfg.val_every == 0 || last {
+                let val = self.validate_denoiser(&ae, &model.valid(), scale, motion);
+                rows.push(MetricRow { stage: self.s, step: done, loss: value, val_loss: val, steps_per_s: (done - start) as f64 / t0.elapsed().as_secs_f64() });
+                self.report(rows.last().unwrap());
+            }
+            if done % self.cfg.checkpoint_every == 0 || last {
+                save(&model.valid(), &path)?;
+                state.current = Some((self.s, done));
+                write_state(self.dir, state)?;
+                write_metrics(&self.dir.join("metrics.csv"), rows)?;
+            }
+        }
+        bar.finish_and_clear();
+        Ok(())
+    }
+
+    /// Noise-prediction loss on held-out episodes at fixed timesteps and noise.
+    fn validate_denoiser(&self, ae: &Autoencoder, model: &Denoiser, scale: f32, motion: bool) -> Option<f64> {
+        if self.val.samples.is_empty() {
+            return None;
+        }
+        let scheduler = Scheduler::stable_diffusion();
+        let n = self.val.samples.len().min(4);
+        let picks: Vec<(usize, Vec<usize>)> = (0..n).map(|e| (e, if motion { (0..self.val.t).collect() } else { vec![self.val.t / 2] })).collect();
+        let z = self.latents(ae, self.val, &picks, scale);
+        self.device.seed(12345);
+        let noise = Tensor::<5>::random(z.dims(), Distribution::Normal(0.0, 1.0), self.device);
+        let ts: Vec<usize> = (0..n).map(|i| (i * 997 + 250) % scheduler.steps()).collect();
+        let x_t = scheduler.add_noise(z, noise.clone(), &ts);
+        let conds: Vec<Condition> = (0..n).map(|e| self.val.condition(e)).collect();
+        let refs: Vec<&Condition> = conds.iter().collect();
+        let ctx = model.context(&refs, self.val.w, self.device);
+        Some(scalar((model.unet.forward(x_t, &ts, ctx, motion) - noise).powi_scalar(2).mean()))
+    }
+}

@@ -1,0 +1,160 @@
+//! Flow-versus-flow errors over a set of points: average and final
+//! displacement error (ADE, FDE) in pixels, the delta-flow error (centroid
+//! translation in pixels and rotation), and visibility accuracy.
+
+use serde::Serialize;
+
+use super::Flow;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct FlowErrors {
+    pub ade: f64,
+    pub fde: f64,
+    pub translation_error: f64,
+    pub rotation_error: f64,
+    pub visibility_accuracy: f64,
+}
+
+/// The delta-flow of points at frame k (TASKS.md): centroid translation
+/// c(k) - c(0) and rotation mean_i cross(P_i(k) - c(k), P_i(0) - c(0)).
+pub fn delta_flow(flow: &Flow, points: &[usize], k: usize) -> ([f64; 2], f64) {
+    let n = points.len().max(1) as f64;
+    let centroid = |k: usize| {
+        let mut c = [0.0; 2];
+        for &p in points {
+            let (u, v, _) = flow.at(k, p);
+            c[0] += u as f64 / n;
+            c[1] += v as f64 / n;
+        }
+        c
+    };
+    let (c0, ck) = (centroid(0), centroid(k));
+    let mut rot = 0.0;
+    for &p in points {
+        let (u0, v0, _) = flow.at(0, p);
+        let (u, v, _) = flow.at(k, p);
+        let (a, b) = ([u as f64 - ck[0], v as f64 - ck[1]], [u0 as f64 - c0[0], v0 as f64 - c0[1]]);
+        rot += (a[0] * b[1] - a[1] * b[0]) / n;
+    }
+    ([ck[0] - c0[0], ck[1] - c0[1]], rot)
+}
+
+/// Errors of `predicted` against `truth` on `points` (same T, H, W).
+pub fn flow_errors(predicted: &Flow, truth: &Flow, points: &[usize]) -> FlowErrors {
+    assert_eq!((predicted.t, predicted.h, predicted.w), (truth.t, truth.h, truth.w));
+    let t = truth.t;
+    let (mut ade, mut fde, mut vis_ok, mut n) = (0.0, 0.0, 0usize, 0usize);
+    for &p in points {
+        for k in 0..t {
+            let (pu, pv, pvis) = predicted.at(k, p);
+            let (tu, tv, tvis) = truth.at(k, p);
+            let d = (((pu - tu) as f64).powi(2) + ((pv - tv) as f64).powi(2)).sqrt();
+            ade += d;
+            if k == t - 1 {
+                fde += d;
+            }
+            vis_ok += (pvis == tvis) as usize;
+            n += 1;
+        }
+    }
+    let (mut te, mut re) = (0.0, 0.0);
+    for k in 0..t {
+        let (pt, pr) = delta_flow(predicted, points, k);
+        let (tt, tr) = delta_flow(truth, points, k);
+        te += ((pt[0] - tt[0]).powi(2) + (pt[1] - tt[1]).powi(2)).sqrt() / t as f64;
+        re += (pr - tr).abs() / t as f64;
+    }
+    let m = points.len().max(1) as f64;
+    FlowErrors {
+        ade: ade / n.max(1) as f64,
+        fde: fde / m,
+        translation_error: te,
+        rotation_error: re,
+        visibility_accuracy: vis_ok as f64 / n.max(1) as f64,
+    }
+}
+
+/// A flow where every point stays at its frame-0 position, visible.
+pub fn zero_motion(truth: &Flow) -> Flow {
+    let n = truth.h * truth.w;
+    let mut f = truth.clone();
+    for k in 0..truth.t {
+        for p in 0..n {
+            let (u0, v0, _) = truth.at(0, p);
+            f.data[k * n + p] = u0;
+            f.data[(truth.t + k) * n + p] = v0;
+            f.data[(2 * truth.t + k) * n + p] = 1.0;
+        }
+    }
+    f
+}
+
+/// Mean displacement from frame 0 of each grid point over `flows`
+/// ([T][N] of (du, dv)) and the fraction of them visible.
+pub fn mean_displacement(flows: &[&Flow]) -> Vec<(f32, f32, f32)> {
+    let f0 = flows[0];
+    let n = f0.h * f0.w;
+    let mut acc = vec![(0f32, 0f32, 0f32); f0.t * n];
+    for f in flows {
+        for k in 0..f.t {
+            for p in 0..n {
+                let (u0, v0, _) = f.at(0, p);
+                let (u, v, vis) = f.at(k, p);
+                let a = &mut acc[k * n + p];
+                let (du, dv) = if (u - u0).is_finite() && (v - v0).is_finite() { (u - u0, v - v0) } else { (0.0, 0.0) };
+                a.0 += du / flows.len() as f32;
+                a.1 += dv / flows.len() as f32;
+                a.2 += vis as u8 as f32 / flows.len() as f32;
+            }
+        }
+    }
+    acc
+}
+
+/// The mean-flow baseline: `truth`'s frame-0 points moved by a mean displacement.
+pub fn apply_displacement(truth: &Flow, mean: &[(f32, f32, f32)]) -> Flow {
+    let n = truth.h * truth.w;
+    let mut f = truth.clone();
+    for k in 0..truth.t {
+        for p in 0..n {
+            let (u0, v0, _) = truth.at(0, p);
+            let (du, dv, vis) = mean[k * n + p];
+            f.data[k * n + p] = u0 + du;
+            f.data[(truth.t + k) * n + p] = v0 + dv;
+            f.data[(2 * truth.t + k) * n + p] = (vis >= 0.5) as u8 as f32;
+        }
+    }
+    f
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(t: usize, speed: f32) -> Flow {
+        // Two points moving right at `speed` px per frame, always visible.
+        let n = 2;
+        let mut data = vec![0f32; 3 * t * n];
+        for k in 0..t {
+            for p in 0..n {
+                data[k * n + p] = 10.0 * p as f32 + speed * k as f32;
+                data[(t + k) * n + p] = 5.0;
+                data[(2 * t + k) * n + p] = 1.0;
+            }
+        }
+        Flow { t, h: 1, w: 2, data }
+    }
+
+    #[test]
+    fn errors_of_a_perfect_and_a_static_prediction() {
+        let truth = line(5, 2.0);
+        let perfect = flow_errors(&truth, &truth, &[0, 1]);
+        assert_eq!((perfect.ade, perfect.fde, perfect.visibility_accuracy), (0.0, 0.0, 1.0));
+        let still = flow_errors(&zero_motion(&truth), &truth, &[0, 1]);
+        // Displacements 0, 2, 4, 6, 8: ADE 4, FDE 8.
+        assert!((still.ade - 4.0).abs() < 1e-9 && (still.fde - 8.0).abs() < 1e-9);
+        assert!((still.translation_error - 4.0).abs() < 1e-9);
+        let mean = apply_displacement(&truth, &mean_displacement(&[&truth]));
+        assert!(flow_errors(&mean, &truth, &[0, 1]).ade < 1e-6);
+    }
+}
