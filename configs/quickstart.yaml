@@ -29,7 +29,7 @@ collect:
 flow:
   model:
     autoencoder:
-      channels: 16           # first level; doubles per level up to 4x
+      channels: 8            # first level; doubles per level up to 4x
       levels: 3              # 32x32 flow frame -> 4x4 latent
       latent_channels: 4
       kl_weight: 1.0e-6

@@ -50,33 +50,40 @@ pub struct Condition {
     pub keypoints: Vec<[f32; 2]>,
 }
 
-/// Flow frames to and from the network's range: u and v divided by the
-/// image size into [-1, 1], visibility 0/1 to -1/1.
+/// Displacements up to this fraction of the image size map to [-1, 1].
+const DISPLACEMENT_RANGE: f32 = 0.25;
+
+/// Flow frames in the network's range, [T, 3, H, W]: each point's
+/// displacement from its frame-0 position divided by a quarter of the image
+/// size (so the model learns motion, not where the grid is), and
+/// visibility 0/1 as -1/1.
 pub fn normalise_flow(flow: &Flow, size: usize) -> Vec<f32> {
     let n = flow.h * flow.w;
-    let plane = flow.t * n;
-    let mut out = vec![0f32; 3 * plane];
-    // [3, T, H, W] -> [T, 3, H, W]
+    let scale = DISPLACEMENT_RANGE * size as f32;
+    let mut out = vec![0f32; 3 * flow.t * n];
     for k in 0..flow.t {
         for p in 0..n {
+            let (u0, v0, _) = flow.at(0, p);
             let (u, v, vis) = flow.at(k, p);
-            let fix = |x: f32| if x.is_finite() { (x / size as f32 * 2.0 - 1.0).clamp(-1.5, 1.5) } else { 0.0 };
-            out[(k * 3) * n + p] = fix(u);
-            out[(k * 3 + 1) * n + p] = fix(v);
+            let fix = |x: f32| if x.is_finite() { x.clamp(-1.5, 1.5) } else { 0.0 };
+            out[(k * 3) * n + p] = fix((u - u0) / scale);
+            out[(k * 3 + 1) * n + p] = fix((v - v0) / scale);
             out[(k * 3 + 2) * n + p] = if vis { 1.0 } else { -1.0 };
         }
     }
     out
 }
 
-/// The inverse of `normalise_flow`, from [T, 3, H, W] values.
-pub fn denormalise_flow(values: &[f32], t: usize, h: usize, w: usize, size: usize) -> Flow {
+/// The inverse of `normalise_flow`, from [T, 3, H, W] values and the
+/// points' frame-0 positions (pixels, row-major H x W).
+pub fn denormalise_flow(values: &[f32], keypoints: &[[f32; 2]], t: usize, h: usize, w: usize, size: usize) -> Flow {
     let n = h * w;
+    let scale = DISPLACEMENT_RANGE * size as f32;
     let mut data = vec![0f32; 3 * t * n];
     for k in 0..t {
         for p in 0..n {
-            data[k * n + p] = (values[(k * 3) * n + p] + 1.0) / 2.0 * size as f32;
-            data[(t + k) * n + p] = (values[(k * 3 + 1) * n + p] + 1.0) / 2.0 * size as f32;
+            data[k * n + p] = keypoints[p][0] + values[(k * 3) * n + p] * scale;
+            data[(t + k) * n + p] = keypoints[p][1] + values[(k * 3 + 1) * n + p] * scale;
             data[(2 * t + k) * n + p] = (values[(k * 3 + 2) * n + p] > 0.0) as u8 as f32;
         }
     }
@@ -130,7 +137,7 @@ impl Denoiser {
         }
         let frames = autoencoder.decode(x.reshape([t, zc, lh, lw]).div_scalar(latent_scale));
         let values: Vec<f32> = frames.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 frames");
-        denormalise_flow(&values, t, h, w, cond.size)
+        denormalise_flow(&values, &cond.keypoints, t, h, w, cond.size)
     }
 }
 
@@ -142,7 +149,8 @@ mod tests {
     fn flow_normalisation_round_trips() {
         let data: Vec<f32> = (0..3 * 2 * 4).map(|i| if i >= 16 { (i % 2) as f32 } else { i as f32 * 3.0 }).collect();
         let flow = Flow { t: 2, h: 2, w: 2, data };
-        let back = denormalise_flow(&normalise_flow(&flow, 64), 2, 2, 2, 64);
+        let keypoints: Vec<[f32; 2]> = (0..4).map(|p| { let (u, v, _) = flow.at(0, p); [u, v] }).collect();
+        let back = denormalise_flow(&normalise_flow(&flow, 64), &keypoints, 2, 2, 2, 64);
         for (a, b) in flow.data.iter().zip(&back.data) {
             assert!((a - b).abs() < 1e-4, "{a} vs {b}");
         }

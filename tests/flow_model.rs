@@ -1,0 +1,135 @@
+//! The flow model on tiny configs: sampler shapes, the motion modules and
+//! LoRA at initialisation, what the motion stage may change, learning on a
+//! fixed batch, and checkpoints that give the same samples.
+
+use burn::module::Module;
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::tensor::{Distribution, Tensor};
+use genflow::diffusion::{AutoencoderConfig, Condition, ConditioningConfig, Denoiser, FlowModelConfig, Scheduler, UNetConfig};
+use genflow::nn::{device, ComputeDevice};
+use std::collections::BTreeMap;
+
+fn tiny() -> FlowModelConfig {
+    FlowModelConfig {
+        autoencoder: AutoencoderConfig { channels: 4, levels: 2, latent_channels: 4, kl_weight: 1e-6 },
+        unet: UNetConfig { channels: 16, multipliers: vec![1, 2], heads: 2, motion_heads: 2, lora_rank: 2, lora_alpha: 2.0 },
+        conditioning: ConditioningConfig { dim: 16, vocab: 64, max_words: 6, patch: 8, keypoint_stride: 2 },
+        ddim_steps: 3,
+        guidance: 2.0,
+    }
+}
+
+fn condition() -> Condition {
+    let size = 16;
+    Condition {
+        text: "Put the red mug onto the green plate.".into(),
+        image: (0..size * size * 3).map(|i| (i * 7 % 251) as u8).collect(),
+        size,
+        keypoints: (0..64).map(|i| [(i % 8) as f32 * 2.0 + 1.0, (i / 8) as f32 * 2.0 + 1.0]).collect(),
+    }
+}
+
+fn params(m: &impl ModuleSnapshot) -> BTreeMap<String, Vec<u8>> {
+    m.collect(None, None, false).into_iter().map(|t| (t.name.clone(), t.to_bytes().unwrap().to_vec())).collect()
+}
+
+#[test]
+fn the_sampler_gives_a_flow_of_the_asked_shape_and_repeats_with_its_seed() {
+    let dev = device(ComputeDevice::Flex, 0).unwrap();
+    let cfg = tiny();
+    let ae = cfg.init_autoencoder(&dev);
+    let den = cfg.init_denoiser(16, &dev);
+    let flow = den.generate(&ae, &condition(), 5, 8, 8, 1.0, 3, 2.0, 9, &dev);
+    assert_eq!(flow.shape(), [3, 5, 8, 8]);
+    assert!(flow.data.iter().all(|x| x.is_finite()));
+    assert_eq!(flow, den.generate(&ae, &condition(), 5, 8, 8, 1.0, 3, 2.0, 9, &dev), "same seed, same flow");
+    assert_ne!(flow, den.generate(&ae, &condition(), 5, 8, 8, 1.0, 3, 2.0, 10, &dev));
+    assert_eq!(Scheduler::stable_diffusion().ddim_timesteps(3).len(), 3);
+}
+
+#[test]
+fn fresh_motion_modules_leave_the_spatial_unet_unchanged() {
+    let dev = device(ComputeDevice::Flex, 1).unwrap();
+    let cfg = tiny();
+    let den = cfg.init_denoiser(16, &dev);
+    let x = Tensor::<5>::random([2, 3, 4, 2, 2], Distribution::Normal(0.0, 1.0), &dev);
+    let ctx = Tensor::<3>::random([2, 7, 16], Distribution::Normal(0.0, 1.0), &dev);
+    let with = den.unet.forward(x.clone(), &[10, 500], ctx.clone(), true);
+    let without = den.unet.forward(x, &[10, 500], ctx, false);
+    let diff: f32 = (with - without).abs().max().into_scalar();
+    assert_eq!(diff, 0.0);
+}
+
+fn denoiser_loss(den: &Denoiser, dev: &burn::tensor::Device, motion: bool) -> Tensor<1> {
+    dev.seed(3);
+    let z = Tensor::<5>::random([2, 3, 4, 2, 2], Distribution::Normal(0.0, 1.0), dev);
+    let noise = Tensor::<5>::random([2, 3, 4, 2, 2], Distribution::Normal(0.0, 1.0), dev);
+    let s = Scheduler::stable_diffusion();
+    let x_t = s.add_noise(z, noise.clone(), &[100, 700]);
+    let c = condition();
+    let ctx = den.context(&[&c, &c], 8, dev);
+    (den.unet.forward(x_t, &[100, 700], ctx, motion) - noise).powi_scalar(2).mean()
+}
+
+#[test]
+fn the_motion_stage_changes_only_motion_modules_and_lora() {
+    let dev = device(ComputeDevice::Flex, 2).unwrap().autodiff();
+    let cfg = tiny();
+    let mut den = cfg.init_denoiser(16, &dev);
+    den.unet = den.unet.freeze_spatial();
+    den.conditioning = den.conditioning.no_grad();
+    let before = params(&den);
+    let mut opt = AdamWConfig::new().init();
+    for _ in 0..3 {
+        let loss = denoiser_loss(&den, &dev, true);
+        let grads = GradientsParams::from_grads(loss.backward(), &den);
+        den = opt.step(1e-2, den, grads);
+    }
+    let after = params(&den);
+    let changed: Vec<&String> = before.keys().filter(|k| before[*k] != after[*k]).collect();
+    assert!(!changed.is_empty());
+    for name in &changed {
+        assert!(name.contains("motion") || name.contains(".down.") || name.contains(".up.weight") || name.ends_with("up.weight"), "a frozen parameter changed: {name}");
+    }
+    assert!(changed.iter().any(|n| n.contains("motion")), "motion modules learn");
+    assert!(changed.iter().any(|n| !n.contains("motion")), "LoRA adapters learn: {changed:?}");
+}
+
+#[test]
+fn a_few_denoiser_steps_on_a_fixed_batch_lower_the_loss() {
+    let dev = device(ComputeDevice::Flex, 3).unwrap().autodiff();
+    let mut den = tiny().init_denoiser(16, &dev);
+    let mut opt = AdamWConfig::new().init();
+    let first: f32 = denoiser_loss(&den, &dev, false).into_scalar();
+    let mut last = first;
+    for _ in 0..20 {
+        let loss = denoiser_loss(&den, &dev, false);
+        last = loss.clone().into_scalar();
+        let grads = GradientsParams::from_grads(loss.backward(), &den);
+        den = opt.step(3e-3, den, grads);
+    }
+    assert!(last < first * 0.8, "loss {first} -> {last}");
+}
+
+#[test]
+fn a_saved_and_loaded_checkpoint_gives_the_same_samples() {
+    let dev = device(ComputeDevice::Flex, 4).unwrap();
+    let cfg = tiny();
+    let ae = cfg.init_autoencoder(&dev);
+    let den = cfg.init_denoiser(16, &dev);
+    let dir = std::env::temp_dir().join(format!("genflow-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (pa, pd) = (dir.join("ae.safetensors"), dir.join("den.safetensors"));
+    ae.save_into(&mut SafetensorsStore::from_file(&pa)).unwrap();
+    den.save_into(&mut SafetensorsStore::from_file(&pd)).unwrap();
+    let dev2 = device(ComputeDevice::Flex, 99).unwrap();
+    let mut ae2 = cfg.init_autoencoder(&dev2);
+    let mut den2 = cfg.init_denoiser(16, &dev2);
+    ae2.load_from(&mut SafetensorsStore::from_file(&pa)).unwrap();
+    den2.load_from(&mut SafetensorsStore::from_file(&pd)).unwrap();
+    let a = den.generate(&ae, &condition(), 4, 8, 8, 1.0, 3, 2.0, 5, &dev);
+    let b = den2.generate(&ae2, &condition(), 4, 8, 8, 1.0, 3, 2.0, 5, &dev2);
+    assert_eq!(a, b);
+    std::fs::remove_dir_all(&dir).ok();
+}

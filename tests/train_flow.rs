@@ -1,0 +1,126 @@
+//! `train-flow`, `generate` and `eval flow` through the binary, on a tiny
+//! dataset and model: every stage runs, files appear, a killed run resumes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn genflow(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().unwrap()
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = genflow(args);
+    assert!(out.status.success(), "genflow {args:?}:\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// The quickstart config shrunk: 64 px, an 8 x 8 grid, 4 flow frames, a tiny model, few steps.
+fn tiny_config(dir: &Path, steps: usize) -> PathBuf {
+    let q = genflow::config::QUICKSTART;
+    let mut text = q
+        .replace("episodes_per_task: 20", "episodes_per_task: 5")
+        .replace("size: 128                # square", "size: 64                # square")
+        .replace("t: 32 ", "t: 4 ")
+        .replace("grid_h: 32", "grid_h: 8")
+        .replace("grid_w: 32", "grid_w: 8")
+        .replace("robots: []", "robots: [sphere]")
+        .replace("levels: 3              # 32x32", "levels: 2              # 8x8")
+        .replace("channels: 32\n", "channels: 16\n")
+        .replace("dim: 64", "dim: 16")
+        .replace("keypoint_stride: 4", "keypoint_stride: 2")
+        .replace("ddim_steps: 25", "ddim_steps: 3")
+        .replace("holdout_every: 10", "holdout_every: 5")
+        .replace("val_every: 50", "val_every: 2")
+        .replace("checkpoint_every: 100", "checkpoint_every: 2");
+    for stage in ["vae", "decoder", "spatial", "motion", "joint"] {
+        let start = text.find(&format!("  {stage}: {{steps: ")).unwrap();
+        let end = start + text[start..].find('}').unwrap() + 1;
+        text.replace_range(start..end, &format!("  {stage}: {{steps: {steps}, lr: 1.0e-3, batch: 2}}"));
+    }
+    let path = dir.join("tiny.yaml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn train_generate_and_evaluate_on_a_tiny_dataset() {
+    let dir = std::env::temp_dir().join(format!("genflow-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = tiny_config(&dir, 4);
+    let (c, d, run) = (cfg.to_str().unwrap(), dir.join("data"), dir.join("run"));
+    ok(&["collect", "--config", c, "--out", d.to_str().unwrap()]);
+    let out = ok(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", run.to_str().unwrap(), "--json"]);
+    let stages: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let names: Vec<&str> = stages.as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
+    assert_eq!(names, ["vae", "decoder", "spatial", "motion"]);
+    for f in ["metrics.csv", "loss.png", "autoencoder.safetensors", "denoiser.safetensors", "state.json", "flow_config.json"] {
+        assert!(run.join(f).is_file(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 4 * 2, "two metric rows per stage:\n{csv}");
+    // Done stages are not redone.
+    let again = ok(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", run.to_str().unwrap(), "--json"]);
+    assert_eq!(std::fs::read_to_string(run.join("metrics.csv")).unwrap(), csv);
+    assert!(again.contains("motion"));
+
+    let eval = ok(&["eval", "flow", "--checkpoint", run.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--json"]);
+    let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
+    for k in ["model", "zero_motion", "mean_flow"] {
+        assert!(e[k]["ade"].as_f64().unwrap().is_finite(), "{k}: {eval}");
+    }
+    assert!(run.join("eval_flow.png").is_file());
+    let flow = dir.join("g.npz");
+    ok(&["generate", "--checkpoint", run.to_str().unwrap(), "--robot", "sphere", "--seed", "2", "--out", flow.to_str().unwrap()]);
+    let mut z = genflow::io::NpzReader::open(&flow).unwrap();
+    z.f64_shaped("flow", &[3, 4, 8, 8]).unwrap();
+    assert!(dir.join("g.png").is_file() && dir.join("g.gif").is_file());
+
+    // Another config into the same run folder is refused.
+    let other = dir.join("other.yaml");
+    std::fs::write(&other, std::fs::read_to_string(&cfg).unwrap().replace("cond_drop: 0.1", "cond_drop: 0.2")).unwrap();
+    let out = genflow(&["train-flow", "--config", other.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--out", run.to_str().unwrap()]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("another flow config"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_killed_training_resumes_from_its_last_checkpoint() {
+    let dir = std::env::temp_dir().join(format!("genflow-train-kill-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = tiny_config(&dir, 400);
+    let (c, d, run) = (cfg.to_str().unwrap(), dir.join("data"), dir.join("run"));
+    ok(&["collect", "--config", c, "--out", d.to_str().unwrap()]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_genflow"))
+        .args(["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", run.to_str().unwrap(), "--stage", "vae"])
+        .spawn()
+        .unwrap();
+    let state = run.join("state.json");
+    let t0 = std::time::Instant::now();
+    let at = loop {
+        if let Ok(s) = std::fs::read_to_string(&state) {
+            let v: serde_json::Value = serde_json::from_str(&s).unwrap_or_default();
+            if let Some(step) = v["current"][1].as_u64().filter(|&s| s >= 6) {
+                break step;
+            }
+        }
+        assert!(t0.elapsed().as_secs() < 120, "no checkpoint appeared");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    let saved = v["current"][1].as_u64().unwrap();
+    assert!(saved >= at && saved < 400, "killed mid-stage at step {saved}");
+    // Resume with fewer remaining steps: only the rest of the stage runs.
+    let cfg2 = dir.join("tiny.yaml");
+    let out = ok(&["train-flow", "--config", cfg2.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--out", run.to_str().unwrap(), "--stage", "vae", "--json"]);
+    let rows = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let first_step: u64 = rows.lines().nth(1).unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    assert_eq!(first_step, 2, "the metrics of the first run are kept");
+    assert!(out.contains("\"steps\":400"), "{out}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    assert_eq!(v["completed"][0], "vae");
+    std::fs::remove_dir_all(&dir).ok();
+}
