@@ -9,6 +9,8 @@ use std::path::Path;
 
 /// The quickstart configuration, built into the binary.
 pub const QUICKSTART: &str = include_str!("../configs/quickstart.yaml");
+/// The paper-sized configuration, built in for `bench`.
+pub const PAPER: &str = include_str!("../configs/paper.yaml");
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -40,6 +42,10 @@ pub struct EnvsConfig {
 impl Config {
     pub fn quickstart() -> Self {
         parse_yaml(QUICKSTART, "configs/quickstart.yaml (embedded)").expect("the embedded quickstart config parses")
+    }
+
+    pub fn paper() -> Self {
+        parse_yaml(PAPER, "configs/paper.yaml (embedded)").expect("the embedded paper config parses")
     }
 
     /// Loads `path`, or the embedded quickstart config when `None`.

@@ -216,6 +216,15 @@ enum BenchCommand {
         #[arg(long, default_value_t = 3.0)]
         seconds: f64,
     },
+    /// Training steps/s per stage and seconds per generated flow.
+    Flow {
+        /// Steps timed per stage.
+        #[arg(long, default_value_t = 3)]
+        steps: usize,
+        /// Also time the paper-sized model (slow on a CPU).
+        #[arg(long)]
+        paper: bool,
+    },
     /// Episodes/s and frames/s of `collect` with 1 and 2 workers.
     Collect {
         /// Rollouts per (task, robot) of the config's collect section.
@@ -329,6 +338,7 @@ fn run(cli: Cli) -> Result<()> {
                     let r = resolve(&cfg, &env);
                     commands::bench::sim(&r.task, r.robot, seconds, common.json).map(|_| ())
                 }
+                BenchCommand::Flow { steps, paper } => commands::bench::flow(steps, paper, common.json).map(|_| ()),
                 BenchCommand::Collect { episodes, sizes } => commands::bench::collect(&cfg, episodes, &sizes, common.json).map(|_| ()),
             }
         }

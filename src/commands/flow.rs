@@ -122,6 +122,14 @@ pub fn generate(checkpoint: &Path, source: Source, seed: u64, out: &Path, kind: 
     emit(&g, json, |g| format!("generated a {}-frame flow ({} points after the filters) in {:.2} s: {}, {}, {}", g.frames, g.points, g.seconds, g.out, g.png, g.gif))
 }
 
+/// A flow through the autoencoder and back (every frame).
+fn reconstruct(ae: &crate::diffusion::Autoencoder, flow: &Flow, keypoints: &[[f32; 2]], size: usize, dev: &burn::tensor::Device) -> Flow {
+    let v = crate::diffusion::normalise_flow(flow, size);
+    let x = burn::tensor::Tensor::<4>::from_data(burn::tensor::TensorData::new(v, [flow.t, 3, flow.h, flow.w]), dev);
+    let out: Vec<f32> = ae.decode(ae.encode(x)).into_data().convert::<f32>().try_into_vec::<f32>().expect("f32");
+    crate::diffusion::denormalise_flow(&out, keypoints, flow.t, flow.h, flow.w, size)
+}
+
 fn run_rule(_run: &Run) -> crate::flow::SegmentRule {
     crate::flow::SegmentRule::Object
 }
@@ -129,6 +137,7 @@ fn run_rule(_run: &Run) -> crate::flow::SegmentRule {
 #[derive(Serialize, Default, Clone, Copy)]
 struct Scores {
     model: FlowErrors,
+    autoencoder: FlowErrors,
     zero_motion: FlowErrors,
     mean_flow: FlowErrors,
 }
@@ -139,6 +148,8 @@ struct EvalFlow {
     dataset: String,
     episodes: usize,
     model: FlowErrors,
+    /// The true flow through the autoencoder alone: the floor the model can reach.
+    autoencoder: FlowErrors,
     zero_motion: FlowErrors,
     mean_flow: FlowErrors,
     seconds_per_flow: f64,
@@ -189,6 +200,8 @@ pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevice, j
         let pts: Vec<usize> = sample.filtered_indices.iter().map(|&p| p as usize).collect();
         add(&mut s.model, &flow_errors(&generated, &sample.flow, &pts), n);
         add(&mut s.zero_motion, &flow_errors(&zero_motion(&sample.flow), &sample.flow, &pts), n);
+        let recon = reconstruct(&ae, &sample.flow, &cond.keypoints, sample.size, &dev);
+        add(&mut s.autoencoder, &flow_errors(&recon, &sample.flow, &pts), n);
         let mean = means.get(&sample.entry.task).map(|d| apply_displacement(&sample.flow, d)).unwrap_or_else(|| zero_motion(&sample.flow));
         add(&mut s.mean_flow, &flow_errors(&mean, &sample.flow, &pts), n);
         if picture.is_none() {
@@ -212,6 +225,7 @@ pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevice, j
         dataset: dataset.display().to_string(),
         episodes: held.len(),
         model: s.model,
+        autoencoder: s.autoencoder,
         zero_motion: s.zero_motion,
         mean_flow: s.mean_flow,
         seconds_per_flow: secs,
@@ -220,9 +234,9 @@ pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevice, j
     emit(&e, json, |e| {
         let row = |name: &str, f: &FlowErrors| format!("{name:<12} {:>8.2} {:>8.2} {:>12.2} {:>10.1} {:>9.1}%", f.ade, f.fde, f.translation_error, f.rotation_error, 100.0 * f.visibility_accuracy);
         format!(
-            "{} held-out episodes ({:.2} s per generated flow); errors in pixels:\n{:<12} {:>8} {:>8} {:>12} {:>10} {:>10}\n{}\n{}\n{}\ngenerated (left) and true (right) tracks: {}",
+            "{} held-out episodes ({:.2} s per generated flow); errors in pixels:\n{:<12} {:>8} {:>8} {:>12} {:>10} {:>10}\n{}\n{}\n{}\n{}\ngenerated (left) and true (right) tracks: {}",
             e.episodes, e.seconds_per_flow, "", "ADE", "FDE", "translation", "rotation", "visibility",
-            row("model", &e.model), row("zero motion", &e.zero_motion), row("mean flow", &e.mean_flow), e.picture
+            row("model", &e.model), row("autoencoder", &e.autoencoder), row("zero motion", &e.zero_motion), row("mean flow", &e.mean_flow), e.picture
         )
     })
 }
