@@ -48,7 +48,7 @@ flow:
       keypoint_stride: 4     # every 4th grid row/column as keypoint tokens (1: all 1024)
     ddim_steps: 25
     guidance: 3.0
-  vae: {steps: 600, lr: 1.0e-3, batch: 32}
+  vae: {steps: 2000, lr: 2.0e-3, batch: 32}
   decoder: {steps: 200, lr: 5.0e-4, batch: 32}
   spatial: {steps: 800, lr: 5.0e-4, batch: 16}
   motion: {steps: 600, lr: 3.0e-4, batch: 4}

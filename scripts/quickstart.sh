@@ -2,7 +2,8 @@
 # The main job on a fresh machine, with the embedded quickstart defaults.
 # Until the full pipeline lands, it checks the first task on both of its
 # robots (scripted expert vs random actions), renders one expert episode,
-# collects the quickstart object-flow dataset and draws one episode's flow.
+# collects the quickstart object-flow dataset and draws one episode's flow,
+# then trains, evaluates and samples the flow model.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -22,4 +23,9 @@ done
 "$genflow" collect --out "$out/dataset"
 "$genflow" render --dataset "$out/dataset" --episode 0 --out "$out/flow-0.png"
 "$genflow" render --dataset "$out/dataset" --episode 0 --out "$out/flow-0.gif"
-echo "GIFs, flow pictures and the dataset in $out/"
+# The flow model on that dataset (about 16 minutes on 2 cores; resumes if interrupted),
+# its held-out evaluation, and one generated flow.
+"$genflow" train-flow --dataset "$out/dataset" --out "$out/flow-model"
+"$genflow" eval flow --checkpoint "$out/flow-model" --dataset "$out/dataset"
+"$genflow" generate --checkpoint "$out/flow-model" --task pick-n-place --robot ur5 --seed 7 --out "$out/generated.npz"
+echo "GIFs, flow pictures, the dataset and the flow model in $out/"

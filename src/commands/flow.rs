@@ -47,6 +47,7 @@ pub fn generate(checkpoint: &Path, source: Source, seed: u64, out: &Path, kind: 
     let st = &run.state;
     let dev = device(kind, seed)?;
     let size = st.image_size;
+    let filters = dataset_filters(&run);
     let (cond, seg_keep) = match source {
         Source::Reset { task, robot, seed: reset_seed } => {
             let mut env = crate::env::Env::new(task, robot)?;
@@ -58,7 +59,7 @@ pub fn generate(checkpoint: &Path, source: Source, seed: u64, out: &Path, kind: 
             let text = env.spec().description.to_string();
             let bbox = SegmentationDetector::default().detect(&frame, &seg, &bodies, &text).context("the task's object is not in view")?;
             let keypoints = grid_in_box(&bbox, st.h, st.w);
-            let on = segment_mask(&keypoints, &seg, &bodies, run_rule(&run), 0.0);
+            let on = segment_mask(&keypoints, &seg, &bodies, filters.segment_rule, filters.area_threshold(size));
             (Condition { text, image: frame.rgb, size, keypoints }, Some(on))
         }
         Source::Files { image, text, keypoints } => {
@@ -87,7 +88,6 @@ pub fn generate(checkpoint: &Path, source: Source, seed: u64, out: &Path, kind: 
     let flow = den.generate(&ae, &cond, st.t, st.h, st.w, scale, m.ddim_steps, m.guidance, seed, &dev);
     let seconds = t0.elapsed().as_secs_f64();
     // The post-processing of collect: moving filter, segment filter, 128 points.
-    let filters = &crate::config::Config::quickstart().collect.filters;
     let moving = moving_mask(&flow, filters.moving_threshold(size));
     let keep: Vec<bool> = match &seg_keep {
         Some(on) => moving.iter().zip(on).map(|(a, b)| *a && *b).collect(),
@@ -130,8 +130,14 @@ fn reconstruct(ae: &crate::diffusion::Autoencoder, flow: &Flow, keypoints: &[[f3
     crate::diffusion::denormalise_flow(&out, keypoints, flow.t, flow.h, flow.w, size)
 }
 
-fn run_rule(_run: &Run) -> crate::flow::SegmentRule {
-    crate::flow::SegmentRule::Object
+/// The filters the run's dataset was collected with (the quickstart's when
+/// the dataset is not at hand).
+fn dataset_filters(run: &Run) -> crate::flow::FilterConfig {
+    crate::data::Manifest::load(Path::new(&run.state.dataset))
+        .ok()
+        .and_then(|m| serde_json::from_value::<crate::collect::CollectConfig>(m.config).ok())
+        .map(|c| c.filters)
+        .unwrap_or_else(|| crate::config::Config::quickstart().collect.filters)
 }
 
 #[derive(Serialize, Default, Clone, Copy)]
