@@ -331,7 +331,45 @@ fn scalar(t: Tensor<1>) -> f64 {
     t.into_scalar::<f32>() as f64
 }
 
+/// Where a stage's loop stands after one optimiser step.
+struct Step {
+    done: usize,
+    start: usize,
+    total: usize,
+    loss: f64,
+    t0: Instant,
+}
+
 impl StageRun<'_> {
+    /// Progress, validation rows and checkpoints at their intervals (and at the stage's end).
+    #[allow(clippy::too_many_arguments)]
+    fn after_step<M: ModuleSnapshot>(
+        &self,
+        step: &Step,
+        bar: &indicatif::ProgressBar,
+        validate: impl FnOnce() -> Option<f64>,
+        model: impl FnOnce() -> M,
+        path: &Path,
+        state: &mut RunState,
+        rows: &mut Vec<MetricRow>,
+    ) -> Result<()> {
+        bar.set_position(step.done as u64);
+        bar.set_message(format!("{} {:.4}", self.s.name(), step.loss));
+        let last = step.done == step.total;
+        if step.done % self.cfg.val_every == 0 || last {
+            let steps_per_s = (step.done - step.start) as f64 / step.t0.elapsed().as_secs_f64();
+            rows.push(MetricRow { stage: self.s, step: step.done, loss: step.loss, val_loss: validate(), steps_per_s });
+            self.report(rows.last().unwrap());
+        }
+        if step.done % self.cfg.checkpoint_every == 0 || last {
+            save(&model(), path)?;
+            state.current = Some((self.s, step.done));
+            write_state(self.dir, state)?;
+            write_metrics(&self.dir.join("metrics.csv"), rows)?;
+        }
+        Ok(())
+    }
+
     fn bar(&self, steps: usize, start: usize) -> indicatif::ProgressBar {
         let bar = crate::commands::progress(steps as u64, self.s.name());
         bar.set_position(start as u64);
@@ -377,21 +415,8 @@ impl StageRun<'_> {
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &ae);
             ae = opt.step(sc.lr, ae, grads);
-            let done = step + 1;
-            bar.set_position(done as u64);
-            bar.set_message(format!("{} {value:.4}", self.s.name()));
-            let last = done == sc.steps;
-            if done % self.cfg.val_every == 0 || last {
-                let val = self.validate_ae(&ae.valid());
-                rows.push(MetricRow { stage: self.s, step: done, loss: value, val_loss: val, steps_per_s: (done - start) as f64 / t0.elapsed().as_secs_f64() });
-                self.report(rows.last().unwrap());
-            }
-            if done % self.cfg.checkpoint_every == 0 || last {
-                save(&ae.valid(), &path)?;
-                state.current = Some((self.s, done));
-                write_state(self.dir, state)?;
-                write_metrics(&self.dir.join("metrics.csv"), rows)?;
-            }
+            let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
+            self.after_step(&step, &bar, || self.validate_ae(&ae.valid()), || ae.valid(), &path, state, rows)?;
         }
         bar.finish_and_clear();
         Ok(())
@@ -478,21 +503,8 @@ impl StageRun<'_> {
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = opt.step(sc.lr, model, grads);
-            let done = step + 1;
-            bar.set_position(done as u64);
-            bar.set_message(format!("{} {value:.4}", self.s.name()));
-            let last = done == sc.steps;
-            if done % self.cfg.val_every == 0 || last {
-                let val = self.validate_denoiser(&ae, &model.valid(), scale, motion);
-                rows.push(MetricRow { stage: self.s, step: done, loss: value, val_loss: val, steps_per_s: (done - start) as f64 / t0.elapsed().as_secs_f64() });
-                self.report(rows.last().unwrap());
-            }
-            if done % self.cfg.checkpoint_every == 0 || last {
-                save(&model.valid(), &path)?;
-                state.current = Some((self.s, done));
-                write_state(self.dir, state)?;
-                write_metrics(&self.dir.join("metrics.csv"), rows)?;
-            }
+            let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
+            self.after_step(&step, &bar, || self.validate_denoiser(&ae, &model.valid(), scale, motion), || model.valid(), &path, state, rows)?;
         }
         bar.finish_and_clear();
         Ok(())
