@@ -207,7 +207,7 @@ impl Robot for Ur5 {
         }
         // Where IK could not follow (limits, singularities), keep the command
         // where the joint targets actually put the tool, so it cannot run away.
-        self.target = self.ik.forward(world, &self.q_target.clone());
+        self.target = self.ik.forward(world, &self.q_target);
         Ok(())
     }
 

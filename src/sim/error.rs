@@ -13,6 +13,8 @@ pub enum SimError {
     Gl(String),
     #[error("render size {width}x{height} exceeds the model's offscreen buffer {max_w}x{max_h} (raise <visual><global offwidth/offheight>)")]
     TooLarge { width: usize, height: usize, max_w: usize, max_h: usize },
+    #[error("MuJoCo rejected the state: {0}")]
+    BadState(String),
     #[error("state has {got} numbers, the model needs {expected}")]
     StateSize { got: usize, expected: usize },
     #[error("action has {got} numbers, the robot expects {expected}")]

@@ -129,7 +129,7 @@ impl World {
         }
         self.data
             .set_state(&state.0, STATE_SPEC)
-            .map_err(|e| SimError::Gl(e.to_string()))?;
+            .map_err(|e| SimError::BadState(e.to_string()))?;
         self.data.forward();
         Ok(())
     }
