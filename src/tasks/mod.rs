@@ -3,6 +3,7 @@
 //! `registry()` lists them all.
 
 mod expert;
+pub mod opening;
 mod pick_n_place;
 
 pub use expert::{Expert, ExpertNoise, Waypoint};
@@ -48,7 +49,7 @@ pub struct TaskSpec {
 
 /// All tasks genflow has, in a stable order.
 pub fn registry() -> &'static [TaskSpec] {
-    static TASKS: [TaskSpec; 1] = [pick_n_place::SPEC];
+    static TASKS: [TaskSpec; 2] = [pick_n_place::SPEC, opening::SPEC];
     &TASKS
 }
 
