@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::robots::{Robot, RobotKind, Sawyer, SawyerLimits, Sphere, Ur5};
+use crate::robots::{Robot, RobotKind, Sawyer, Sphere, Ur5};
 use crate::sim::{Camera, Frame, Renderer, Segmentation, World};
 use crate::tasks::{self, Expert, ExpertNoise, Init, Phase, Task, TaskSpec};
 
@@ -25,6 +25,8 @@ pub struct Env {
     camera: usize,
     steps: usize,
     init: Init,
+    /// The previous step's state (Meta-World's frame stack), for tasks with one.
+    prev_state: Option<[f64; 18]>,
 }
 
 impl Env {
@@ -35,14 +37,14 @@ impl Env {
             bail!("task '{task}' has no '{robot}' version (it runs on: {})", names.join(", "));
         }
         let mut world = World::from_file((spec.scene)(robot))?;
+        let task = (spec.build)(&world, robot)?;
         let robot: Box<dyn Robot> = match robot {
             RobotKind::Sphere => Box::new(Sphere::new(&world)?),
             RobotKind::Ur5 => Box::new(Ur5::new(&world)?),
-            RobotKind::Sawyer => Box::new(Sawyer::new(&mut world, SawyerLimits::default())?),
+            RobotKind::Sawyer => Box::new(Sawyer::new(&mut world, task.sawyer_limits().unwrap_or_default())?),
         };
-        let task = (spec.build)(&world, robot.kind())?;
         let camera = world.camera_id(task.camera())?;
-        Ok(Self { world, robot, task, camera, steps: 0, init: Init::default() })
+        Ok(Self { world, robot, task, camera, steps: 0, init: Init::default(), prev_state: None })
     }
 
     pub fn spec(&self) -> &'static TaskSpec {
@@ -86,18 +88,34 @@ impl Env {
         self.task.apply_init(&mut self.world, init).context("initial condition")?;
         let start = self.task.ee_start();
         self.robot.reset(&mut self.world, start)?;
+        self.task.after_robot_reset(&mut self.world, init).context("initial condition")?;
         self.world.forward();
+        self.prev_state = self.current_state();
         self.steps = 0;
         self.init = init.clone();
         Ok(self.phase())
     }
 
     pub fn step(&mut self, action: &[f64]) -> Result<StepInfo> {
+        let before = self.current_state();
         self.robot.apply_action(&mut self.world, action)?;
+        self.prev_state = before;
         self.world.forward();
         self.steps += 1;
         let phase = self.phase();
         Ok(StepInfo { phase, done: phase.success || self.steps >= self.max_steps() })
+    }
+
+    fn current_state(&self) -> Option<[f64; 18]> {
+        self.task.state_obs(&self.world, self.robot.as_ref()).map(|s| s.current)
+    }
+
+    /// Meta-World's 39-D state observation (this step's 18 numbers, the
+    /// previous step's 18, the goal), for tasks that have one.
+    pub fn state_obs(&self) -> Option<Vec<f64>> {
+        let s = self.task.state_obs(&self.world, self.robot.as_ref())?;
+        let prev = self.prev_state.unwrap_or(s.current);
+        Some(s.current.iter().chain(prev.iter()).chain(s.goal.iter()).copied().collect())
     }
 
     pub fn phase(&self) -> Phase {

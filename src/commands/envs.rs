@@ -147,8 +147,13 @@ pub fn rollout(task: &str, robot: RobotKind, start: Start, actions: &Path, dump:
     let nq = env.world().model().ffi().nq as usize;
     let (mut qpos, mut proprio, mut ee, mut objects, mut success, mut subgoal, mut d_grip) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    // Meta-World's 39-D state observation, for the tasks that have one.
+    let mut state_obs: Vec<f64> = Vec::new();
     let mut record = |env: &Env| {
         let phase = env.phase();
+        if let Some(s) = env.state_obs() {
+            state_obs.extend(s);
+        }
         qpos.extend_from_slice(env.world().data().qpos());
         proprio.extend(env.robot().proprio(env.world()));
         ee.extend(env.robot().ee_pose(env.world()).position.iter());
@@ -175,6 +180,10 @@ pub fn rollout(task: &str, robot: RobotKind, start: Start, actions: &Path, dump:
         .bool("success", &[t + 1], success.clone())
         .bool("subgoal", &[t + 1], subgoal)
         .f64("d_grip", &[t + 1], d_grip);
+    if !state_obs.is_empty() {
+        let width = state_obs.len() / (t + 1);
+        npz.f64("state_obs", &[t + 1, width], state_obs);
+    }
     npz.save(dump)?;
     #[derive(Serialize)]
     struct Out<'a> {

@@ -3,6 +3,7 @@
 //! `registry()` lists them all.
 
 mod expert;
+mod metaworld;
 pub mod opening;
 mod pick_n_place;
 
@@ -49,7 +50,15 @@ pub struct TaskSpec {
 
 /// All tasks genflow has, in a stable order.
 pub fn registry() -> &'static [TaskSpec] {
-    static TASKS: [TaskSpec; 2] = [pick_n_place::SPEC, opening::SPEC];
+    static TASKS: [TaskSpec; 7] = [
+        pick_n_place::SPEC, opening::SPEC,
+        // Meta-World v3 (src/tasks/metaworld)
+        metaworld::ASSEMBLY,
+        metaworld::COFFEE_PUSH,
+        metaworld::DOOR_CLOSE,
+        metaworld::LEVER_PULL,
+        metaworld::STICK_PULL,
+    ];
     &TASKS
 }
 
@@ -81,6 +90,14 @@ pub struct Phase {
     pub success: bool,
 }
 
+/// One step of Meta-World's state: hand (3), finger distance (1), the
+/// objects' positions and quaternions padded to 14; and the goal (3).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StateObs {
+    pub current: [f64; 18],
+    pub goal: [f64; 3],
+}
+
 pub trait Task: Send {
     fn spec(&self) -> &'static TaskSpec;
     /// Draws an initial condition from the task's reset distribution.
@@ -107,6 +124,20 @@ pub trait Task: Send {
     /// The camera the task is seen from.
     fn camera(&self) -> &'static str {
         "overview"
+    }
+    /// Places what must be placed after the robot's reset (Meta-World sets
+    /// its free objects and hinges after the hand reset).
+    fn after_robot_reset(&mut self, _world: &mut World, _init: &Init) -> Result<(), SimError> {
+        Ok(())
+    }
+    /// The Sawyer's hand limits, where the task sets its own.
+    fn sawyer_limits(&self) -> Option<crate::robots::SawyerLimits> {
+        None
+    }
+    /// Meta-World's state observation without its frame stack (the
+    /// environment stacks it into 39 numbers); None for other tasks.
+    fn state_obs(&self, _world: &World, _robot: &dyn Robot) -> Option<StateObs> {
+        None
     }
 }
 

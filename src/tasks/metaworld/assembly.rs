@@ -1,0 +1,185 @@
+//! Meta-World `assembly-v3` (`SawyerNutAssemblyEnvV3`): pick up the nut
+//! (the round nut with a wrench handle) and put it onto the peg.
+//!
+//! Reset: the nut at (0, 0.6, 0.02) (its range is a point); the peg top
+//! drawn in (-0.1, 0.75, 0.1)..(0.1, 0.85, 0.1), drawn again while its xy
+//! distance to the nut is under 0.1; the peg body at the top minus
+//! (0, 0, 0.05). Hand starts at (0, 0.6, 0.2).
+//! Success (`_reward_pos`): the nut's centre site `RoundNut` within 0.02 of
+//! the peg top in xy, and below it.
+
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+
+use super::{add, dist, dist_xy, f32s, hand_pos, limits, state, tcp, uniform, Controller, HAND_LOW, MAX_PATH_LENGTH};
+use crate::robots::{Robot, RobotKind, SawyerLimits};
+use crate::sim::{SimError, World};
+use crate::tasks::{metaworld_asset, Domain, Expert, ExpertNoise, Init, Phase, StateObs, Task, TaskSpec};
+
+pub const SPEC: TaskSpec = TaskSpec {
+    name: "assembly",
+    domain: Domain::MetaWorld,
+    robots: &[RobotKind::Sawyer],
+    description: "Pick up the nut and put it onto the peg.",
+    max_steps: MAX_PATH_LENGTH,
+    scene,
+    build,
+};
+
+pub const NUT_LOW: [f64; 3] = [0.0, 0.6, 0.02];
+pub const NUT_HIGH: [f64; 3] = [0.0, 0.6, 0.02];
+pub const GOAL_LOW: [f64; 3] = [-0.1, 0.75, 0.1];
+pub const GOAL_HIGH: [f64; 3] = [0.1, 0.85, 0.1];
+/// Drawn again while the nut and the peg top are closer than this in xy.
+pub const MIN_XY: f64 = 0.1;
+/// Success: nut centre within this of the peg top in xy (and below it).
+pub const SUCCESS_XY: f64 = 0.02;
+const PEG_BELOW_TOP: f64 = 0.05;
+/// The nut's free joint starts at qpos 9 (Meta-World's `_set_obj_xyz`).
+const NUT_QPOS: usize = 9;
+const NUT_QVEL: usize = 9;
+
+fn scene(_robot: RobotKind) -> PathBuf {
+    metaworld_asset("sawyer_xyz/sawyer_assembly_peg.xml")
+}
+
+fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
+    let nut_body = world.body_id("RoundNut")?;
+    let wrench = super::body_of_geom(world, "WrenchHandle")?;
+    Ok(Box::new(Assembly {
+        nut_body,
+        wrench,
+        peg: world.body_id("peg")?,
+        peg_top: world.site_id("pegTop")?,
+        nut_center: world.site_id("RoundNut")?,
+        handle: world.site_id("RoundNut-8")?,
+        target: [0.0; 3],
+        objects: vec![wrench],
+    }))
+}
+
+pub struct Assembly {
+    nut_body: usize,
+    /// The body with the nut's geoms (`asmbly_peg`).
+    wrench: usize,
+    peg: usize,
+    peg_top: usize,
+    nut_center: usize,
+    handle: usize,
+    /// The peg top (Meta-World's `_target_pos`).
+    target: [f64; 3],
+    objects: Vec<usize>,
+}
+
+impl Assembly {
+    /// Meta-World's success test on the nut centre and the peg top.
+    pub fn success_at(nut_center: [f64; 3], target: [f64; 3]) -> bool {
+        let err = [target[0] - nut_center[0], target[1] - nut_center[1], target[2] - nut_center[2]];
+        (err[0] * err[0] + err[1] * err[1]).sqrt() < SUCCESS_XY && err[2] > 0.0
+    }
+}
+
+impl Task for Assembly {
+    fn spec(&self) -> &'static TaskSpec {
+        &SPEC
+    }
+
+    fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
+        loop {
+            let nut = uniform(rng, NUT_LOW, NUT_HIGH);
+            let goal = uniform(rng, GOAL_LOW, GOAL_HIGH);
+            if dist_xy(nut, goal) >= MIN_XY {
+                let mut init = Init::default();
+                init.positions.insert("nut".into(), nut);
+                init.positions.insert("peg_top".into(), goal);
+                return init;
+            }
+        }
+    }
+
+    fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        init.get("nut")?;
+        self.target = init.get("peg_top")?;
+        super::set_model_body_pos(world, self.peg, add(self.target, [0.0, 0.0, -PEG_BELOW_TOP]));
+        // As Meta-World does: the site's *local* position gets the world target.
+        super::set_model_site_pos(world, self.peg_top, self.target);
+        Ok(())
+    }
+
+    fn after_robot_reset(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        let nut = init.get("nut")?;
+        let d = world.data_mut();
+        d.qpos_mut()[NUT_QPOS..NUT_QPOS + 3].copy_from_slice(&nut);
+        d.qvel_mut()[NUT_QVEL..NUT_QVEL + 6].fill(0.0);
+        world.forward();
+        Ok(())
+    }
+
+    fn ee_start(&self) -> Option<[f64; 3]> {
+        Some(f32s([0.0, 0.6, 0.2]))
+    }
+
+    fn sawyer_limits(&self) -> Option<SawyerLimits> {
+        Some(limits(HAND_LOW))
+    }
+
+    fn object_bodies(&self) -> &[usize] {
+        &self.objects
+    }
+
+    fn camera(&self) -> &'static str {
+        "corner"
+    }
+
+    fn phase(&self, world: &World, robot: &dyn Robot) -> Phase {
+        let handle = world.site_pos(self.handle);
+        Phase {
+            d_grip: dist(tcp(world, robot), handle),
+            subgoal: robot.is_grasping(world, self.wrench),
+            success: Self::success_at(world.site_pos(self.nut_center), self.target),
+        }
+    }
+
+    fn state_obs(&self, world: &World, robot: &dyn Robot) -> Option<StateObs> {
+        let p = world.site_pos(self.handle);
+        let q = world.body_quat(self.nut_body);
+        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.target))
+    }
+
+    fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
+        Box::new(AssemblyExpert { handle: self.handle, peg: self.peg, control: Controller::new(noise, seed), offset: None })
+    }
+}
+
+/// After Meta-World's `SawyerAssemblyV3Policy`: over the handle (2 cm on
+/// the nut's side of it), down, close, up to the peg's height, over the peg
+/// (the hand 0.12 to the side of it, so the ring surrounds it), and down.
+struct AssemblyExpert {
+    handle: usize,
+    peg: usize,
+    control: Controller,
+    offset: Option<[f64; 3]>,
+}
+
+impl Expert for AssemblyExpert {
+    fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
+        let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
+        let hand = hand_pos(world, robot);
+        let wrench = add(world.site_pos(self.handle), [-0.02, 0.0, 0.0]);
+        let peg_top = add(world.body_pos(self.peg), [0.0, 0.0, PEG_BELOW_TOP]);
+        let over_peg = add(peg_top, [0.12, 0.0, 0.14]);
+        let target = if dist_xy(hand, wrench) > 0.02 {
+            add(add(wrench, [0.0, 0.0, 0.1]), offset)
+        } else if dist_xy(hand, over_peg) <= 0.02 {
+            add(over_peg, [0.0, 0.0, -0.2])
+        } else if (hand[2] - wrench[2]).abs() > 0.05 {
+            add(wrench, [0.0, 0.0, 0.03])
+        } else if (hand[2] - over_peg[2]).abs() > 0.04 {
+            [hand[0], hand[1], over_peg[2]]
+        } else {
+            over_peg
+        };
+        let grip = if dist_xy(hand, wrench) > 0.02 || (hand[2] - wrench[2]).abs() > 0.12 { 0.0 } else { 0.6 };
+        self.control.action(hand, target, 10.0, grip)
+    }
+}

@@ -1,0 +1,177 @@
+//! Meta-World `coffee-push-v3` (`SawyerCoffeePushEnvV3`): push the mug to
+//! the target under the coffee machine.
+//!
+//! Reset: the mug in (-0.1, 0.55, -0.001)..(0.1, 0.65, 0.001), the target in
+//! (-0.05, 0.70, -0.001)..(0.05, 0.75, 0.001), both drawn again while their
+//! xy distance is under 0.15; the machine at the target + (0, 0.22, 0).
+//! Hand starts at (0, 0.4, 0.2).
+//! Success: the mug (body `obj`) within 0.07 of the target.
+
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+
+use super::{add, dist, dist_xy, hand_pos, limits, scipy_quat, state, tcp, uniform, Controller, HAND_LOW, MAX_PATH_LENGTH};
+use crate::robots::{Robot, RobotKind, SawyerLimits};
+use crate::sim::{SimError, World};
+use crate::tasks::{metaworld_asset, Domain, Expert, ExpertNoise, Init, Phase, StateObs, Task, TaskSpec};
+
+pub const SPEC: TaskSpec = TaskSpec {
+    name: "coffee-push",
+    domain: Domain::MetaWorld,
+    robots: &[RobotKind::Sawyer],
+    description: "Push the coffee mug to the target under the machine.",
+    max_steps: MAX_PATH_LENGTH,
+    scene,
+    build,
+};
+
+pub const MUG_LOW: [f64; 3] = [-0.1, 0.55, -0.001];
+pub const MUG_HIGH: [f64; 3] = [0.1, 0.65, 0.001];
+pub const GOAL_LOW: [f64; 3] = [-0.05, 0.70, -0.001];
+pub const GOAL_HIGH: [f64; 3] = [0.05, 0.75, 0.001];
+/// Drawn again while the mug and the target are closer than this in xy.
+pub const MIN_XY: f64 = 0.15;
+pub const SUCCESS_DIST: f64 = 0.07;
+const MACHINE_OFFSET: [f64; 3] = [0.0, 0.22, 0.0];
+
+fn scene(_robot: RobotKind) -> PathBuf {
+    metaworld_asset("sawyer_xyz/sawyer_coffee.xml")
+}
+
+fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
+    let mug_geom = world.geom_id("mug")?;
+    let mug = world.geom_body(mug_geom);
+    let obj = world.body_id("obj")?;
+    let free = world.model().body_jntadr()[obj];
+    if free < 0 {
+        return Err(SimError::UnknownName { kind: "free joint of body", name: "obj".into() });
+    }
+    Ok(Box::new(CoffeePush {
+        obj,
+        mug,
+        mug_geom,
+        mug_qpos: world.joint_qpos_addr(free as usize),
+        machine: world.body_id("coffee_machine")?,
+        goal_site: world.site_id("mug_goal")?,
+        target: [0.0; 3],
+        objects: vec![mug],
+    }))
+}
+
+pub struct CoffeePush {
+    /// The mug's free body (Meta-World's `obj`), and the body with its geoms.
+    obj: usize,
+    mug: usize,
+    mug_geom: usize,
+    mug_qpos: usize,
+    machine: usize,
+    goal_site: usize,
+    target: [f64; 3],
+    objects: Vec<usize>,
+}
+
+impl CoffeePush {
+    pub fn success_at(mug: [f64; 3], target: [f64; 3]) -> bool {
+        dist(mug, target) <= SUCCESS_DIST
+    }
+}
+
+impl Task for CoffeePush {
+    fn spec(&self) -> &'static TaskSpec {
+        &SPEC
+    }
+
+    fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
+        loop {
+            let mug = uniform(rng, MUG_LOW, MUG_HIGH);
+            let goal = uniform(rng, GOAL_LOW, GOAL_HIGH);
+            if dist_xy(mug, goal) >= MIN_XY {
+                let mut init = Init::default();
+                init.positions.insert("mug".into(), mug);
+                init.positions.insert("goal".into(), goal);
+                return init;
+            }
+        }
+    }
+
+    fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        init.get("mug")?;
+        self.target = init.get("goal")?;
+        super::set_model_body_pos(world, self.machine, add(self.target, MACHINE_OFFSET));
+        super::set_model_site_pos(world, self.goal_site, self.target);
+        Ok(())
+    }
+
+    fn after_robot_reset(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        let mug = init.get("mug")?;
+        let d = world.data_mut();
+        d.qpos_mut()[self.mug_qpos..self.mug_qpos + 3].copy_from_slice(&mug);
+        // Meta-World's `_set_obj_xyz` zeroes qvel[9:15] here (not the mug's
+        // own velocities); kept as it is.
+        d.qvel_mut()[9..15].fill(0.0);
+        world.forward();
+        Ok(())
+    }
+
+    fn ee_start(&self) -> Option<[f64; 3]> {
+        Some([0.0, 0.4, 0.2])
+    }
+
+    fn sawyer_limits(&self) -> Option<SawyerLimits> {
+        Some(limits(HAND_LOW))
+    }
+
+    fn object_bodies(&self) -> &[usize] {
+        &self.objects
+    }
+
+    fn camera(&self) -> &'static str {
+        "corner"
+    }
+
+    fn phase(&self, world: &World, robot: &dyn Robot) -> Phase {
+        let mug = world.body_pos(self.obj);
+        Phase {
+            d_grip: dist(tcp(world, robot), mug),
+            subgoal: robot.touched_bodies(world).contains(&self.mug),
+            success: Self::success_at(mug, self.target),
+        }
+    }
+
+    fn state_obs(&self, world: &World, robot: &dyn Robot) -> Option<StateObs> {
+        let p = world.body_pos(self.obj);
+        let q = scipy_quat(&world.data().geom_xmat()[self.mug_geom]);
+        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.target))
+    }
+
+    fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
+        Box::new(CoffeePushExpert { obj: self.obj, goal_site: self.goal_site, control: Controller::new(noise, seed), offset: None })
+    }
+}
+
+/// After Meta-World's `SawyerCoffeePushV3Policy`: above the mug, down
+/// around it with the fingers half closed, then push it along to the target.
+struct CoffeePushExpert {
+    obj: usize,
+    goal_site: usize,
+    control: Controller,
+    offset: Option<[f64; 3]>,
+}
+
+impl Expert for CoffeePushExpert {
+    fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
+        let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
+        let hand = hand_pos(world, robot);
+        let mug = add(world.body_pos(self.obj), [0.01, 0.0, 0.05]);
+        let goal = world.site_pos(self.goal_site);
+        let target = if dist_xy(hand, mug) > 0.06 {
+            add(add(mug, [0.0, 0.0, 0.2]), offset)
+        } else if (hand[2] - mug[2]).abs() > 0.02 {
+            mug
+        } else {
+            [goal[0], goal[1], 0.1]
+        };
+        let grip = if dist_xy(hand, mug) > 0.06 || (hand[2] - mug[2]).abs() > 0.1 { -1.0 } else { 0.5 };
+        self.control.action(hand, target, 10.0, grip)
+    }
+}

@@ -1,0 +1,162 @@
+//! Meta-World `door-close-v3` (`SawyerDoorCloseEnvV3`): close the door.
+//!
+//! Reset: the door body in (0.0, 0.85, 0.15)..(0.1, 0.95, 0.15), its hinge
+//! open at -1.5708; the goal at the door + (0.2, -0.2, 0). Hand starts at
+//! (-0.5, 0.6, 0.2).
+//! Success: the handle (geom `handle`) within 0.08 of the goal.
+
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+
+use super::{add, dist, f32s, hand_pos, limits, scipy_quat, state, tcp, uniform, Controller, HAND_LOW, MAX_PATH_LENGTH};
+use crate::robots::{Robot, RobotKind, SawyerLimits};
+use crate::sim::{SimError, World};
+use crate::tasks::{metaworld_asset, Domain, Expert, ExpertNoise, Init, Phase, StateObs, Task, TaskSpec};
+
+pub const SPEC: TaskSpec = TaskSpec {
+    name: "door-close",
+    domain: Domain::MetaWorld,
+    robots: &[RobotKind::Sawyer],
+    description: "Close the door.",
+    max_steps: MAX_PATH_LENGTH,
+    scene,
+    build,
+};
+
+pub const DOOR_LOW: [f64; 3] = [0.0, 0.85, 0.15];
+pub const DOOR_HIGH: [f64; 3] = [0.1, 0.95, 0.15];
+pub const GOAL_OFFSET: [f64; 3] = [0.2, -0.2, 0.0];
+/// The hinge angle the door starts at (open).
+pub const OPEN_ANGLE: f64 = -1.5708;
+pub const SUCCESS_DIST: f64 = 0.08;
+
+fn scene(_robot: RobotKind) -> PathBuf {
+    metaworld_asset("sawyer_xyz/sawyer_door_pull.xml")
+}
+
+fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
+    let hinge = world.joint_id("doorjoint")?;
+    let handle = world.geom_id("handle")?;
+    let door_link = world.geom_body(handle);
+    Ok(Box::new(DoorClose {
+        door: world.body_id("door")?,
+        door_link,
+        handle,
+        hinge_qpos: world.joint_qpos_addr(hinge),
+        hinge_dof: world.joint_dof_addr(hinge),
+        goal_site: world.site_id("goal")?,
+        target: [0.0; 3],
+        objects: vec![door_link],
+    }))
+}
+
+pub struct DoorClose {
+    door: usize,
+    door_link: usize,
+    handle: usize,
+    hinge_qpos: usize,
+    hinge_dof: usize,
+    goal_site: usize,
+    target: [f64; 3],
+    objects: Vec<usize>,
+}
+
+impl DoorClose {
+    pub fn success_at(handle: [f64; 3], target: [f64; 3]) -> bool {
+        dist(handle, target) <= SUCCESS_DIST
+    }
+}
+
+impl Task for DoorClose {
+    fn spec(&self) -> &'static TaskSpec {
+        &SPEC
+    }
+
+    fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
+        let mut init = Init::default();
+        init.positions.insert("door".into(), uniform(rng, DOOR_LOW, DOOR_HIGH));
+        init
+    }
+
+    fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        let door = init.get("door")?;
+        self.target = add(door, GOAL_OFFSET);
+        super::set_model_body_pos(world, self.door, door);
+        super::set_model_site_pos(world, self.goal_site, self.target);
+        Ok(())
+    }
+
+    fn after_robot_reset(&mut self, world: &mut World, _init: &Init) -> Result<(), SimError> {
+        let d = world.data_mut();
+        d.qpos_mut()[self.hinge_qpos] = OPEN_ANGLE;
+        d.qvel_mut()[self.hinge_dof] = 0.0;
+        world.forward();
+        Ok(())
+    }
+
+    fn ee_start(&self) -> Option<[f64; 3]> {
+        Some(f32s([-0.5, 0.6, 0.2]))
+    }
+
+    fn sawyer_limits(&self) -> Option<SawyerLimits> {
+        Some(limits(HAND_LOW))
+    }
+
+    fn object_bodies(&self) -> &[usize] {
+        &self.objects
+    }
+
+    fn camera(&self) -> &'static str {
+        "corner"
+    }
+
+    fn phase(&self, world: &World, robot: &dyn Robot) -> Phase {
+        let handle = world.data().geom_xpos()[self.handle];
+        Phase {
+            d_grip: dist(tcp(world, robot), handle),
+            subgoal: robot.touched_bodies(world).contains(&self.door_link),
+            success: Self::success_at(handle, self.target),
+        }
+    }
+
+    fn state_obs(&self, world: &World, robot: &dyn Robot) -> Option<StateObs> {
+        let p = world.data().geom_xpos()[self.handle];
+        let q = scipy_quat(&world.data().geom_xmat()[self.handle]);
+        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.target))
+    }
+
+    fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
+        Box::new(DoorCloseExpert { handle: self.handle, goal_site: self.goal_site, control: Controller::new(noise, seed), offset: None })
+    }
+}
+
+/// After Meta-World's `SawyerDoorCloseV3Policy`: rise above the open door,
+/// come over the outer side of its handle, go down beside it and push it
+/// round toward the goal.
+struct DoorCloseExpert {
+    handle: usize,
+    goal_site: usize,
+    control: Controller,
+    offset: Option<[f64; 3]>,
+}
+
+impl Expert for DoorCloseExpert {
+    fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
+        let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
+        let hand = hand_pos(world, robot);
+        let door = add(world.data().geom_xpos()[self.handle], [0.05, 0.12, 0.1]);
+        let goal = world.site_pos(self.goal_site);
+        let target = if hand[0] > door[0] {
+            if hand[2] < door[2] + 0.2 {
+                [hand[0], hand[1], door[2] + 0.25]
+            } else {
+                add([door[0] - 0.02, door[1], hand[2]], offset)
+            }
+        } else if (hand[2] - door[2]).abs() > 0.04 {
+            add(door, [-0.02, 0.0, 0.0])
+        } else {
+            goal
+        };
+        self.control.action(hand, target, 25.0, 1.0)
+    }
+}
