@@ -160,6 +160,24 @@ fn reset_ranges_and_placements_hold_over_many_seeds() {
 }
 
 #[test]
+fn corner_camera_shows_the_scene_upright() {
+    for task in TASKS {
+        let mut env = env(task);
+        env.reset(0).unwrap();
+        let cam = env.camera(128, 128);
+        // A point on the table and one 0.3 m above it: higher in the world
+        // is higher in the image (smaller v), and nothing is mirrored: +x
+        // of the world (toward the camera's right) keeps its side.
+        let (low, high) = (cam.project([0.0, 0.7, 0.0]).unwrap(), cam.project([0.0, 0.7, 0.3]).unwrap());
+        assert!(high[1] < low[1] - 10.0, "{task}: up in the world is up in the image: {low:?} {high:?}");
+        let (a, b) = (cam.project([-0.2, 0.7, 0.0]).unwrap(), cam.project([0.2, 0.7, 0.0]).unwrap());
+        let c = cam.project([0.0, 0.9, 0.0]).unwrap();
+        // Seen from the front-left corner: +x runs to the right, +y away (up the image).
+        assert!(b[0] > a[0] && c[1] < low[1], "{task}: {a:?} {b:?} {c:?}");
+    }
+}
+
+#[test]
 fn same_seed_same_episode() {
     for task in TASKS {
         let run = || {

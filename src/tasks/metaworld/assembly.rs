@@ -54,6 +54,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         nut_center: world.site_id("RoundNut")?,
         handle: world.site_id("RoundNut-8")?,
         target: [0.0; 3],
+        corner: super::Corner::new(world)?,
         objects: vec![wrench],
     }))
 }
@@ -69,6 +70,7 @@ pub struct Assembly {
     /// The peg top (Meta-World's `_target_pos`).
     target: [f64; 3],
     objects: Vec<usize>,
+    corner: super::Corner,
 }
 
 impl Assembly {
@@ -98,6 +100,7 @@ impl Task for Assembly {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        self.corner.apply(world);
         init.get("nut")?;
         self.target = init.get("peg_top")?;
         super::set_model_body_pos(world, self.peg, add(self.target, [0.0, 0.0, -PEG_BELOW_TOP]));
@@ -147,18 +150,45 @@ impl Task for Assembly {
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
-        Box::new(AssemblyExpert { handle: self.handle, peg: self.peg, control: Controller::new(noise, seed), offset: None })
+        Box::new(AssemblyExpert {
+            handle: self.handle,
+            nut_center: self.nut_center,
+            peg: self.peg,
+            control: Controller::new(noise, seed),
+            offset: None,
+            stage: Stage::Above,
+        })
     }
 }
 
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Stage {
+    Above,
+    Down,
+    Close(usize),
+    Lift,
+    Carry,
+    Insert,
+}
+
+/// Steps the fingers get to close before lifting.
+const CLOSE_STEPS: usize = 15;
+/// Meta-World's grip effort on the wrench.
+const GRIP: f64 = 0.6;
+
 /// After Meta-World's `SawyerAssemblyV3Policy`: over the handle (2 cm on
-/// the nut's side of it), down, close, up to the peg's height, over the peg
-/// (the hand 0.12 to the side of it, so the ring surrounds it), and down.
+/// the nut's side of its end), down, close, up to the peg's height plus
+/// 0.14, over the peg, and down. Unlike Meta-World's policy it keeps a
+/// stage (it closes only once down, so a noisy descent does not close the
+/// fingers on top of the handle) and steers the nut's centre rather than
+/// the hand over the peg (a grasp that turned the nut would miss it).
 struct AssemblyExpert {
     handle: usize,
+    nut_center: usize,
     peg: usize,
     control: Controller,
     offset: Option<[f64; 3]>,
+    stage: Stage,
 }
 
 impl Expert for AssemblyExpert {
@@ -166,20 +196,74 @@ impl Expert for AssemblyExpert {
         let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
         let hand = hand_pos(world, robot);
         let wrench = add(world.site_pos(self.handle), [-0.02, 0.0, 0.0]);
-        let peg_top = add(world.body_pos(self.peg), [0.0, 0.0, PEG_BELOW_TOP]);
-        let over_peg = add(peg_top, [0.12, 0.0, 0.14]);
-        let target = if dist_xy(hand, wrench) > 0.02 {
-            add(add(wrench, [0.0, 0.0, 0.1]), offset)
-        } else if dist_xy(hand, over_peg) <= 0.02 {
-            add(over_peg, [0.0, 0.0, -0.2])
-        } else if (hand[2] - wrench[2]).abs() > 0.05 {
-            add(wrench, [0.0, 0.0, 0.03])
-        } else if (hand[2] - over_peg[2]).abs() > 0.04 {
-            [hand[0], hand[1], over_peg[2]]
-        } else {
-            over_peg
+        let center = world.site_pos(self.nut_center);
+        let top = add(world.body_pos(self.peg), [0.0, 0.0, PEG_BELOW_TOP]);
+        let grasp_z = wrench[2] + 0.03;
+        let carry_z = top[2] + 0.14;
+        // The hand position that puts the nut's centre over the peg.
+        let over_peg = [hand[0] + top[0] - center[0], hand[1] + top[1] - center[1], carry_z];
+        let (target, grip, p) = loop {
+            match self.stage {
+                Stage::Above => {
+                    // Half the path offset: the descent needs the hand within 2 cm.
+                    let above = add(add(wrench, [0.0, 0.0, 0.1]), [0.5 * offset[0], 0.5 * offset[1], 0.0]);
+                    if dist_xy(hand, above) < 0.01 {
+                        self.stage = Stage::Down;
+                        continue;
+                    }
+                    break (above, -1.0, 10.0);
+                }
+                Stage::Down => {
+                    if dist_xy(hand, wrench) > 0.02 {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    if (hand[2] - grasp_z).abs() < 0.01 {
+                        self.stage = Stage::Close(0);
+                        continue;
+                    }
+                    break ([wrench[0], wrench[1], grasp_z], -1.0, 25.0);
+                }
+                Stage::Close(n) => {
+                    if n >= CLOSE_STEPS {
+                        self.stage = Stage::Lift;
+                        continue;
+                    }
+                    self.stage = Stage::Close(n + 1);
+                    break ([wrench[0], wrench[1], grasp_z], GRIP, 25.0);
+                }
+                Stage::Lift => {
+                    // Lost: the handle left the hand, or stayed down as the hand rose.
+                    if dist_xy(hand, wrench) > 0.03 || (wrench[2] < 0.03 && hand[2] > grasp_z + 0.04) {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    if (hand[2] - carry_z).abs() < 0.02 {
+                        self.stage = Stage::Carry;
+                        continue;
+                    }
+                    break ([hand[0], hand[1], carry_z], GRIP, 10.0);
+                }
+                Stage::Carry => {
+                    if dist_xy(hand, wrench) > 0.03 {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    if dist_xy(center, top) < 0.006 {
+                        self.stage = Stage::Insert;
+                        continue;
+                    }
+                    break (over_peg, GRIP, 25.0);
+                }
+                Stage::Insert => {
+                    if dist_xy(center, top) > 0.015 && center[2] > top[2] {
+                        self.stage = Stage::Carry;
+                        continue;
+                    }
+                    break (add(over_peg, [0.0, 0.0, -0.2]), GRIP, 25.0);
+                }
+            }
         };
-        let grip = if dist_xy(hand, wrench) > 0.02 || (hand[2] - wrench[2]).abs() > 0.12 { 0.0 } else { 0.6 };
-        self.control.action(hand, target, 10.0, grip)
+        self.control.action(hand, target, p, grip)
     }
 }

@@ -54,6 +54,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         machine: world.body_id("coffee_machine")?,
         goal_site: world.site_id("mug_goal")?,
         target: [0.0; 3],
+        corner: super::Corner::new(world)?,
         objects: vec![mug],
     }))
 }
@@ -68,6 +69,7 @@ pub struct CoffeePush {
     goal_site: usize,
     target: [f64; 3],
     objects: Vec<usize>,
+    corner: super::Corner,
 }
 
 impl CoffeePush {
@@ -95,6 +97,7 @@ impl Task for CoffeePush {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        self.corner.apply(world);
         init.get("mug")?;
         self.target = init.get("goal")?;
         super::set_model_body_pos(world, self.machine, add(self.target, MACHINE_OFFSET));
@@ -145,33 +148,81 @@ impl Task for CoffeePush {
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
-        Box::new(CoffeePushExpert { obj: self.obj, goal_site: self.goal_site, control: Controller::new(noise, seed), offset: None })
+        Box::new(CoffeePushExpert { obj: self.obj, goal_site: self.goal_site, control: Controller::new(noise, seed), offset: None, stage: Stage::Above })
     }
 }
 
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Stage {
+    Above,
+    Down,
+    Close(usize),
+    Push,
+}
+
+const CLOSE_STEPS: usize = 8;
+/// Meta-World's grip effort around the mug.
+const GRIP: f64 = 0.5;
+
 /// After Meta-World's `SawyerCoffeePushV3Policy`: above the mug, down
-/// around it with the fingers half closed, then push it along to the target.
+/// around it, the fingers half closed, then push it along to the target.
+/// Unlike Meta-World's policy it keeps a stage (it closes only once down)
+/// and steers the mug, not the hand, onto the target, at the height it
+/// took the mug.
 struct CoffeePushExpert {
     obj: usize,
     goal_site: usize,
     control: Controller,
     offset: Option<[f64; 3]>,
+    stage: Stage,
 }
 
 impl Expert for CoffeePushExpert {
     fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
         let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
         let hand = hand_pos(world, robot);
-        let mug = add(world.body_pos(self.obj), [0.01, 0.0, 0.05]);
+        let mug_pos = world.body_pos(self.obj);
+        let mug = add(mug_pos, [0.01, 0.0, 0.05]);
         let goal = world.site_pos(self.goal_site);
-        let target = if dist_xy(hand, mug) > 0.06 {
-            add(add(mug, [0.0, 0.0, 0.2]), offset)
-        } else if (hand[2] - mug[2]).abs() > 0.02 {
-            mug
-        } else {
-            [goal[0], goal[1], 0.1]
+        let (target, grip, p) = loop {
+            match self.stage {
+                Stage::Above => {
+                    let above = add(add(mug, [0.0, 0.0, 0.2]), offset);
+                    if dist_xy(hand, above) < 0.02 {
+                        self.stage = Stage::Down;
+                        continue;
+                    }
+                    break (above, -1.0, 10.0);
+                }
+                Stage::Down => {
+                    if dist_xy(hand, mug) > 0.04 {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    if (hand[2] - mug[2]).abs() < 0.01 {
+                        self.stage = Stage::Close(0);
+                        continue;
+                    }
+                    break (mug, -1.0, 25.0);
+                }
+                Stage::Close(n) => {
+                    if n >= CLOSE_STEPS {
+                        self.stage = Stage::Push;
+                        continue;
+                    }
+                    self.stage = Stage::Close(n + 1);
+                    break (mug, GRIP, 25.0);
+                }
+                Stage::Push => {
+                    if dist_xy(hand, mug) > 0.04 {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    let t = [hand[0] + goal[0] - mug_pos[0], hand[1] + goal[1] - mug_pos[1], mug[2]];
+                    break (t, GRIP, 10.0);
+                }
+            }
         };
-        let grip = if dist_xy(hand, mug) > 0.06 || (hand[2] - mug[2]).abs() > 0.1 { -1.0 } else { 0.5 };
-        self.control.action(hand, target, 10.0, grip)
+        self.control.action(hand, target, p, grip)
     }
 }

@@ -46,6 +46,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         hinge_dof: world.joint_dof_addr(hinge),
         goal_site: world.site_id("goal")?,
         target: [0.0; 3],
+        corner: super::Corner::new(world)?,
         objects: vec![door_link],
     }))
 }
@@ -59,6 +60,7 @@ pub struct DoorClose {
     goal_site: usize,
     target: [f64; 3],
     objects: Vec<usize>,
+    corner: super::Corner,
 }
 
 impl DoorClose {
@@ -79,6 +81,7 @@ impl Task for DoorClose {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        self.corner.apply(world);
         let door = init.get("door")?;
         self.target = add(door, GOAL_OFFSET);
         super::set_model_body_pos(world, self.door, door);

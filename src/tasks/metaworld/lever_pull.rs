@@ -49,6 +49,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         axis_qpos: world.joint_qpos_addr(world.joint_id("LeverAxis")?),
         goal_site: world.site_id("goal")?,
         target: [0.0; 3],
+        corner: super::Corner::new(world)?,
         objects: vec![link],
     }))
 }
@@ -63,6 +64,7 @@ pub struct LeverPull {
     goal_site: usize,
     target: [f64; 3],
     objects: Vec<usize>,
+    corner: super::Corner,
 }
 
 impl LeverPull {
@@ -88,6 +90,7 @@ impl Task for LeverPull {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        self.corner.apply(world);
         let lever = init.get("lever")?;
         self.target = add(lever, GOAL_OFFSET);
         super::set_model_body_pos(world, self.lever, lever);

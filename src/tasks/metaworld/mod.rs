@@ -197,6 +197,30 @@ impl Controller {
     }
 }
 
+/// Meta-World's `corner` camera, the right way up. Its `xyaxes` put the
+/// image's up along the world's down, so Meta-World's corner images come
+/// out upside down; the same camera turned half a turn about its view axis
+/// (image x and y both negated, nothing mirrored) shows the scene upright.
+struct Corner {
+    cam: usize,
+    quat: [f64; 4],
+}
+
+impl Corner {
+    fn new(world: &World) -> Result<Self, SimError> {
+        let cam = world.camera_id("corner")?;
+        let [w, x, y, z] = world.model().cam_quat()[cam];
+        // q * (0, 0, 0, 1): a half turn about the camera's own z axis.
+        Ok(Self { cam, quat: [-z, y, -x, w] })
+    }
+
+    /// Sets the turned orientation in the model (the same every time).
+    fn apply(&self, world: &mut World) {
+        // SAFETY: a value changes; no size or address does.
+        unsafe { world.data_mut().model_mut() }.cam_quat_mut()[self.cam] = self.quat;
+    }
+}
+
 /// The hand position (Meta-World's `hand_pos`, obs[0..3]) from the robot.
 fn hand_pos(world: &World, robot: &dyn Robot) -> [f64; 3] {
     let p = robot.proprio(world);

@@ -66,6 +66,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         insertion: world.site_id("insertion")?,
         goal_site: world.site_id("goal")?,
         target: [0.0; 3],
+        corner: super::Corner::new(world)?,
         objects: vec![stick_geoms, kettle_geoms],
     }))
 }
@@ -83,6 +84,7 @@ pub struct StickPull {
     goal_site: usize,
     target: [f64; 3],
     objects: Vec<usize>,
+    corner: super::Corner,
 }
 
 impl StickPull {
@@ -115,6 +117,7 @@ impl Task for StickPull {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
+        self.corner.apply(world);
         init.get("stick")?;
         self.target = init.get("goal")?;
         super::set_model_site_pos(world, self.goal_site, self.target);
@@ -173,23 +176,44 @@ impl Task for StickPull {
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
         Box::new(StickPullExpert {
             stick: self.stick,
+            stick_end: self.stick_end,
             insertion: self.insertion,
             goal_site: self.goal_site,
             control: Controller::new(noise, seed),
             offset: None,
+            stage: Stage::Above,
         })
     }
 }
 
-/// After Meta-World's `SawyerStickPullV3Policy`: above the stick, down,
-/// grasp, carry it level with the kettle's handle, slide it in, and drag
-/// the kettle to the target.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Stage {
+    Above,
+    Down,
+    Close(usize),
+    Carry,
+    Pull,
+}
+
+const CLOSE_STEPS: usize = 10;
+/// Meta-World's grip effort on the stick.
+const GRIP: f64 = 0.7;
+
+/// After Meta-World's `SawyerStickPullV3Policy`: above the stick (1.5 cm
+/// behind its middle), down, grasp, up to the kettle handle's height, in
+/// line with it, slide the stick in, and drag the kettle to the target.
+/// Unlike Meta-World's policy it keeps a stage (it closes only once down),
+/// steers the stick rather than the hand (a grasp that let the stick sag
+/// still reaches the handle), pulls until the handle, not the hand, is at
+/// the target, and goes back to inserting when the stick comes out.
 struct StickPullExpert {
     stick: usize,
+    stick_end: usize,
     insertion: usize,
     goal_site: usize,
     control: Controller,
     offset: Option<[f64; 3]>,
+    stage: Stage,
 }
 
 impl Expert for StickPullExpert {
@@ -197,24 +221,75 @@ impl Expert for StickPullExpert {
         let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
         let hand = hand_pos(world, robot);
         let stick = add(world.body_pos(self.stick), [-0.015, 0.0, 0.03]);
-        let kettle = add(world.site_pos(self.insertion), [-0.015, 0.0, 0.03]);
-        let goal = add(world.site_pos(self.goal_site), [-0.05, 0.0, 0.0]);
-        let target = if (stick[0] - kettle[0]).abs() > 0.04 {
-            if dist_xy(hand, stick) > 0.02 {
-                add(add(stick, [0.0, 0.0, 0.1]), offset)
-            } else if (hand[2] - stick[2]).abs() > 0.02 {
-                stick
-            } else if (stick[1] - kettle[1]).abs() > 0.02 {
-                [stick[0], kettle[1], stick[2]]
-            } else if (stick[2] - kettle[2]).abs() > 0.02 {
-                [stick[0], kettle[1], kettle[2]]
-            } else {
-                kettle
+        let handle = world.site_pos(self.insertion);
+        let kettle = add(handle, [-0.015, 0.0, 0.03]);
+        let end = world.site_pos(self.stick_end);
+        let goal = world.site_pos(self.goal_site);
+        // Where the hand goes to put the grasp point at `want`.
+        let steer = |want: [f64; 3]| [want[0] + hand[0] - stick[0], want[1] + hand[1] - stick[1], want[2] + hand[2] - stick[2]];
+        let (target, grip) = loop {
+            match self.stage {
+                Stage::Above => {
+                    let above = add(add(stick, [0.0, 0.0, 0.1]), [0.5 * offset[0], 0.5 * offset[1], 0.0]);
+                    if dist_xy(hand, above) < 0.01 {
+                        self.stage = Stage::Down;
+                        continue;
+                    }
+                    break (above, -1.0);
+                }
+                Stage::Down => {
+                    if dist_xy(hand, stick) > 0.02 {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    if (hand[2] - stick[2]).abs() < 0.01 {
+                        self.stage = Stage::Close(0);
+                        continue;
+                    }
+                    break (stick, -1.0);
+                }
+                Stage::Close(n) => {
+                    if n >= CLOSE_STEPS {
+                        self.stage = Stage::Carry;
+                        continue;
+                    }
+                    self.stage = Stage::Close(n + 1);
+                    break (stick, GRIP);
+                }
+                Stage::Carry => {
+                    if dist_xy(hand, stick) > 0.03 {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    // Well in (with a margin on Meta-World's own test).
+                    if end[0] >= handle[0] + 0.01 && (end[1] - handle[1]).abs() <= 0.03 && (end[2] - handle[2]).abs() <= 0.05 {
+                        self.stage = Stage::Pull;
+                        continue;
+                    }
+                    let t = if (stick[2] - kettle[2]).abs() > 0.02 {
+                        [hand[0], hand[1], steer(kettle)[2]]
+                    } else if (stick[1] - kettle[1]).abs() > 0.02 {
+                        steer([stick[0], kettle[1], kettle[2]])
+                    } else {
+                        steer(kettle)
+                    };
+                    break (t, GRIP);
+                }
+                Stage::Pull => {
+                    if dist_xy(hand, stick) > 0.03 {
+                        self.stage = Stage::Above;
+                        continue;
+                    }
+                    if !StickPull::inserted(handle, end) {
+                        self.stage = Stage::Carry;
+                        continue;
+                    }
+                    // Drag the handle 2 cm past the target in x, down at the
+                    // target's height as Meta-World's policy does.
+                    break ([hand[0] + goal[0] + 0.02 - handle[0], hand[1] + goal[1] - handle[1], goal[2]], GRIP);
+                }
             }
-        } else {
-            goal
         };
-        let grip = if dist_xy(hand, stick) > 0.02 || (hand[2] - stick[2]).abs() > 0.1 { -1.0 } else { 0.7 };
         self.control.action(hand, target, 25.0, grip)
     }
 }
