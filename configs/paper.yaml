@@ -61,3 +61,46 @@ flow:
   holdout_every: 10          # every 10th episode is held out
   val_every: 500
   checkpoint_every: 1000
+rl:
+  task: pick-n-place
+  robot: ur5
+  reward: genflow
+  obs: flow
+  action_space: full       # 6-D end-effector displacement + gripper
+  frames: 1000000
+  action_repeat: 3         # Table 1
+  episode_steps: 100
+  flow_horizon: 100        # the paper's flow spans 100 steps
+  lookahead: 2
+  keypoints: 128
+  flow_checkpoint: null
+  ddim_steps: 0
+  train_starts: 0          # a fresh start and flow every episode
+  tracker: oracle
+  tracker_checkpoint: null
+  image_size: 480
+  pixels_size: 84
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0}
+  noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
+  discount: 0.99           # Table 1 from here on
+  nstep: 3
+  batch: 256
+  lr: 1.0e-4
+  critic_tau: 0.01
+  seed_frames: 4000
+  exploration_steps: 2000
+  std_from: 1.0
+  std_to: 0.1
+  std_steps: 3000000
+  std_clip: 0.3
+  update_every: 2
+  replay_capacity: 1000000
+  feature_dim: 50
+  hidden_dim: 1024
+  shift_pad: 4
+  eval_every: 20000
+  eval_episodes: 20
+  checkpoint_every: 20000
+pipeline:
+  flow_stage: all          # the paper's stages: vae, decoder, spatial, motion
+  eval_episodes: 20

@@ -61,3 +61,46 @@ flow:
   holdout_every: 10          # every 10th episode is held out
   val_every: 50
   checkpoint_every: 100
+rl:
+  task: pick-n-place
+  robot: ur5
+  reward: genflow          # genflow | sparse | task-dense
+  obs: flow                # flow | keypoints | pixels | state
+  action_space: position   # position (xyz + gripper, rotation held) | full (the robot's whole action)
+  frames: 60000            # environment steps of training
+  action_repeat: 3         # Table 1
+  episode_steps: 100       # the paper: episodes of at most 100 steps
+  flow_horizon: 60         # environment steps the generated flow spans (the UR5 expert takes ~51)
+  lookahead: 2             # the policy sees the generated flow k agent steps ahead
+  keypoints: 128
+  flow_checkpoint: null    # a train-flow run (pipeline: the run it just trained)
+  ddim_steps: 10           # DDIM steps of the reward's flows (0: the flow model's own)
+  train_starts: 64         # distinct training starts, each with its flow made once (0: fresh every episode)
+  tracker: oracle
+  tracker_checkpoint: null
+  image_size: 128          # frames for the flow model and the tracker
+  pixels_size: 84
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0}
+  noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
+  discount: 0.99
+  nstep: 3
+  batch: 256
+  lr: 1.0e-4
+  critic_tau: 0.01
+  seed_frames: 4000
+  exploration_steps: 2000
+  std_from: 1.0
+  std_to: 0.1
+  std_steps: 15000
+  std_clip: 0.3
+  update_every: 2
+  replay_capacity: 1000000
+  feature_dim: 50
+  hidden_dim: 256
+  shift_pad: 4
+  eval_every: 10000
+  eval_episodes: 10
+  checkpoint_every: 10000
+pipeline:
+  flow_stage: joint        # vae then one joint stage: the best held-out flow errors in the time budget
+  eval_episodes: 20

@@ -20,6 +20,8 @@ pub struct Config {
     pub envs: EnvsConfig,
     pub collect: crate::collect::CollectConfig,
     pub flow: crate::diffusion::TrainFlowConfig,
+    pub rl: crate::rl::RlConfig,
+    pub pipeline: crate::commands::pipeline::PipelineConfig,
 }
 
 /// Defaults for the `envs` and `render` commands.
@@ -71,7 +73,8 @@ impl Config {
         if !(e.expert_noise_std >= 0.0 && e.expert_noise_offset >= 0.0) {
             return Err(anyhow!("envs.expert_noise_*: expected non-negative numbers"));
         }
-        self.validate_collect()
+        self.validate_collect()?;
+        self.rl.validate()
     }
 
     /// Checks the `collect` section (also after command-line overrides).

@@ -11,6 +11,7 @@ pub mod env;
 pub mod flow;
 pub mod io;
 pub mod nn;
+pub mod rl;
 pub mod robots;
 pub mod sim;
 pub mod tasks;

@@ -110,10 +110,48 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
-    /// Evaluate a trained model.
+    /// Train a DrQ-v2 policy with the flow-shaped (or another) reward.
+    TrainRl {
+        #[command(flatten)]
+        rl: RlArgs,
+        /// Run folder (resumes when it holds an unfinished run of the same config).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        seed: Option<u64>,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: genflow::nn::ComputeDevice,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// collect -> train-flow -> train-rl -> eval for the config's task, with a report.
+    Pipeline {
+        /// Folder of every artefact (default: runs/quickstart).
+        #[arg(long, default_value = "runs/quickstart")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: genflow::nn::ComputeDevice,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Evaluate a trained policy (`eval --checkpoint runs/NAME`), or a flow model (`eval flow`).
+    #[command(args_conflicts_with_subcommands = true)]
     Eval {
         #[command(subcommand)]
-        command: EvalCommand,
+        command: Option<EvalCommand>,
+        /// A train-rl run folder.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// Noise on the generated flow: gauss=G,drift=D (multipliers of the base deviation).
+        #[arg(long, conflicts_with = "sweep")]
+        noise: Option<String>,
+        /// `--sweep noise`: no noise and the paper's four settings.
+        #[arg(long, value_parser = ["noise"])]
+        sweep: Option<String>,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: genflow::nn::ComputeDevice,
         #[command(flatten)]
         common: Common,
     },
@@ -155,6 +193,42 @@ struct EnvArgs {
     /// Seed of the reset distribution and of the policy.
     #[arg(long)]
     seed: Option<u64>,
+}
+
+/// Overrides of the config's `rl` section.
+#[derive(Args, Clone)]
+struct RlArgs {
+    #[arg(long)]
+    task: Option<String>,
+    #[arg(long, value_enum)]
+    robot: Option<RobotKind>,
+    #[arg(long, value_enum)]
+    reward: Option<genflow::rl::RewardKind>,
+    #[arg(long, value_enum)]
+    obs: Option<genflow::rl::ObsKind>,
+    /// Environment steps of training.
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Keypoints tracked and observed: 32, 64 or 128.
+    #[arg(long)]
+    keypoints: Option<usize>,
+    /// The flow model (a train-flow run folder).
+    #[arg(long)]
+    flow_checkpoint: Option<PathBuf>,
+}
+
+impl RlArgs {
+    fn overrides(&self) -> commands::rl::RlOverrides {
+        commands::rl::RlOverrides {
+            task: self.task.clone(),
+            robot: self.robot,
+            reward: self.reward,
+            obs: self.obs,
+            frames: self.frames,
+            keypoints: self.keypoints,
+            flow_checkpoint: self.flow_checkpoint.clone(),
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -224,6 +298,14 @@ enum BenchCommand {
         /// Also time the paper-sized model (slow on a CPU).
         #[arg(long)]
         paper: bool,
+    },
+    /// DrQ-v2 updates/s at the quickstart and paper sizes, env steps/s with the reward.
+    Rl {
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// The flow model for the env-steps measurement (default: the config's rl.flow_checkpoint).
+        #[arg(long)]
+        flow_checkpoint: Option<PathBuf>,
     },
     /// Episodes/s and frames/s of `collect` with 1 and 2 workers.
     Collect {
@@ -320,8 +402,23 @@ fn run(cli: Cli) -> Result<()> {
             };
             commands::flow::generate(&checkpoint, source, r.seed, &out, device, common.json)
         }
-        Command::Eval { command: EvalCommand::Flow { checkpoint, dataset, seed, device }, common } => {
-            commands::flow::eval(&checkpoint, &dataset, seed, device, common.json)
+        Command::Eval { command: Some(EvalCommand::Flow { checkpoint, dataset, seed, device }), common, .. } => {
+            commands::flow::eval(&checkpoint, &dataset, seed, device, common.json).map(|_| ())
+        }
+        Command::Eval { command: None, checkpoint, episodes, noise, sweep, device, common } => {
+            let Some(checkpoint) = checkpoint else { anyhow::bail!("eval: give --checkpoint runs/NAME (a train-rl run), or use `eval flow`") };
+            let noise = noise.as_deref().map(commands::rl::parse_noise).transpose()?;
+            commands::rl::eval_policy(&checkpoint, episodes, noise, sweep.is_some(), device, common.json).map(|_| ())
+        }
+        Command::TrainRl { rl, out, seed, device, common } => {
+            let cfg = Config::load(common.config.as_deref())?;
+            let mut r = cfg.rl.clone();
+            rl.overrides().apply(&mut r)?;
+            commands::rl::train_rl(&r, seed.unwrap_or(cfg.seed), &out, device, common.json).map(|_| ())
+        }
+        Command::Pipeline { out, device, common } => {
+            let cfg = Config::load(common.config.as_deref())?;
+            commands::pipeline::run(&cfg, common.config.as_deref(), &out, device, common.json)
         }
         Command::Render { dataset: Some(dataset), episode, out, common, .. } => {
             commands::render::dataset_episode(&dataset, episode.unwrap_or(0), &out, common.json)
@@ -339,6 +436,13 @@ fn run(cli: Cli) -> Result<()> {
                     commands::bench::sim(&r.task, r.robot, seconds, common.json).map(|_| ())
                 }
                 BenchCommand::Flow { steps, paper } => commands::bench::flow(steps, paper, common.json).map(|_| ()),
+                BenchCommand::Rl { seconds, flow_checkpoint } => {
+                    let mut r = cfg.rl.clone();
+                    if flow_checkpoint.is_some() {
+                        r.flow_checkpoint = flow_checkpoint;
+                    }
+                    commands::rl::bench_rl(&r, &Config::paper().rl, seconds, genflow::nn::ComputeDevice::Flex, common.json)
+                }
                 BenchCommand::Collect { episodes, sizes } => commands::bench::collect(&cfg, episodes, &sizes, common.json).map(|_| ()),
             }
         }

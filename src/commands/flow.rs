@@ -9,8 +9,8 @@ use std::time::Instant;
 
 use super::emit;
 use crate::data::Dataset;
-use crate::diffusion::{Condition, Run};
-use crate::flow::{apply_displacement, draw_tracks, flow_errors, grid_in_box, mean_displacement, moving_mask, sample_points, segment_mask, zero_motion, Detector, Flow, FlowErrors, SegmentationDetector};
+use crate::diffusion::{Condition, FlowGenerator, Run};
+use crate::flow::{apply_displacement, draw_tracks, flow_errors, grid_in_box, mean_displacement, zero_motion, Flow, FlowErrors};
 use crate::io::{write_gif, write_atomic, Npz};
 use crate::nn::{device, ComputeDevice};
 use crate::robots::RobotKind;
@@ -43,24 +43,16 @@ struct Generated {
 }
 
 pub fn generate(checkpoint: &Path, source: Source, seed: u64, out: &Path, kind: ComputeDevice, json: bool) -> Result<()> {
-    let run = Run::open(checkpoint)?;
-    let st = &run.state;
-    let dev = device(kind, seed)?;
+    let generator = FlowGenerator::open(checkpoint, device(kind, seed)?)?;
+    let st = &generator.run.state;
     let size = st.image_size;
-    let filters = dataset_filters(&run);
-    let (cond, seg_keep) = match source {
+    let t0 = Instant::now();
+    let (flow, cond, points) = match source {
         Source::Reset { task, robot, seed: reset_seed } => {
             let mut env = crate::env::Env::new(task, robot)?;
             env.reset(reset_seed)?;
-            let mut r = env.renderer(size)?;
-            let frame = env.render(&mut r, true)?;
-            let seg = env.segment(&mut r)?;
-            let bodies = env.task().object_bodies().to_vec();
-            let text = env.spec().description.to_string();
-            let bbox = SegmentationDetector::default().detect(&frame, &seg, &bodies, &text).context("the task's object is not in view")?;
-            let keypoints = grid_in_box(&bbox, st.h, st.w);
-            let on = segment_mask(&keypoints, &seg, &bodies, filters.segment_rule, filters.area_threshold(size));
-            (Condition { text, image: frame.rgb, size, keypoints }, Some(on))
+            let g = generator.from_env(&mut env, seed)?;
+            (g.flow, g.condition, g.points)
         }
         Source::Files { image, text, keypoints } => {
             let img = image::open(image).with_context(|| format!("cannot read image {}", image.display()))?.to_rgb8();
@@ -77,23 +69,13 @@ pub fn generate(checkpoint: &Path, source: Source, seed: u64, out: &Path, kind: 
                 }
                 None => grid_in_box(&crate::flow::BBox { x0: 0.0, y0: 0.0, x1: size as f32, y1: size as f32 }, st.h, st.w),
             };
-            (Condition { text: text.to_string(), image: img.into_raw(), size, keypoints: pts }, None)
+            let cond = Condition { text: text.to_string(), image: img.into_raw(), size, keypoints: pts };
+            let flow = generator.generate(&cond, seed);
+            let points = generator.filter(&flow, None, seed);
+            (flow, cond, points)
         }
     };
-    let ae = run.load_autoencoder(&dev)?;
-    let den = run.load_denoiser(&dev)?;
-    let scale = st.latent_scale.context("the run has no trained denoiser yet")?;
-    let t0 = Instant::now();
-    let m = &run.config.model;
-    let flow = den.generate(&ae, &cond, st.t, st.h, st.w, scale, m.ddim_steps, m.guidance, seed, &dev);
     let seconds = t0.elapsed().as_secs_f64();
-    // The post-processing of collect: moving filter, segment filter, 128 points.
-    let moving = moving_mask(&flow, filters.moving_threshold(size));
-    let keep: Vec<bool> = match &seg_keep {
-        Some(on) => moving.iter().zip(on).map(|(a, b)| *a && *b).collect(),
-        None => moving.clone(),
-    };
-    let points = sample_points(&keep, filters.points, seed);
     let mut npz = Npz::new();
     npz.f32("flow", &flow.shape(), flow.data.clone())
         .f32("keypoints", &[cond.keypoints.len(), 2], cond.keypoints.iter().flatten().copied().collect())
@@ -130,15 +112,6 @@ fn reconstruct(ae: &crate::diffusion::Autoencoder, flow: &Flow, keypoints: &[[f3
     crate::diffusion::denormalise_flow(&out, keypoints, flow.t, flow.h, flow.w, size)
 }
 
-/// The filters the run's dataset was collected with (the quickstart's when
-/// the dataset is not at hand).
-fn dataset_filters(run: &Run) -> crate::flow::FilterConfig {
-    crate::data::Manifest::load(Path::new(&run.state.dataset))
-        .ok()
-        .and_then(|m| serde_json::from_value::<crate::collect::CollectConfig>(m.config).ok())
-        .map(|c| c.filters)
-        .unwrap_or_else(|| crate::config::Config::quickstart().collect.filters)
-}
 
 #[derive(Serialize, Default, Clone, Copy)]
 struct Scores {
@@ -149,17 +122,17 @@ struct Scores {
 }
 
 #[derive(Serialize)]
-struct EvalFlow {
-    checkpoint: String,
-    dataset: String,
-    episodes: usize,
-    model: FlowErrors,
+pub struct EvalFlow {
+    pub checkpoint: String,
+    pub dataset: String,
+    pub episodes: usize,
+    pub model: FlowErrors,
     /// The true flow through the autoencoder alone: the floor the model can reach.
-    autoencoder: FlowErrors,
-    zero_motion: FlowErrors,
-    mean_flow: FlowErrors,
-    seconds_per_flow: f64,
-    picture: String,
+    pub autoencoder: FlowErrors,
+    pub zero_motion: FlowErrors,
+    pub mean_flow: FlowErrors,
+    pub seconds_per_flow: f64,
+    pub picture: String,
 }
 
 fn add(a: &mut FlowErrors, b: &FlowErrors, n: f64) {
@@ -172,7 +145,7 @@ fn add(a: &mut FlowErrors, b: &FlowErrors, n: f64) {
 
 /// Held-out episodes of the run: generated flow vs truth on the filtered
 /// points, beside zero motion and the mean flow of the training episodes.
-pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevice, json: bool) -> Result<()> {
+pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevice, json: bool) -> Result<EvalFlow> {
     let run = Run::open(checkpoint)?;
     let ds = Dataset::open(dataset)?;
     let st = &run.state;
@@ -244,5 +217,6 @@ pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevice, j
             e.episodes, e.seconds_per_flow, "", "ADE", "FDE", "translation", "rotation", "visibility",
             row("model", &e.model), row("autoencoder", &e.autoencoder), row("zero motion", &e.zero_motion), row("mean flow", &e.mean_flow), e.picture
         )
-    })
+    })?;
+    Ok(e)
 }

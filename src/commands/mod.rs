@@ -4,7 +4,9 @@
 pub mod bench;
 pub mod envs;
 pub mod flow;
+pub mod pipeline;
 pub mod render;
+pub mod rl;
 pub mod train;
 
 use anyhow::Result;

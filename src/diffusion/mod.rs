@@ -1,9 +1,10 @@
-//! The generative flow model (in progress): the flow autoencoder, the
-//! noise schedule and DDIM sampling so far; the UNet with motion modules and
-//! LoRA, the conditioning encoders and the training stages follow.
+//! The generative flow model: the flow autoencoder, the UNet with motion
+//! modules and LoRA, the conditioning encoders, the noise schedule with
+//! DDIM sampling, the training stages, and a generator for trained runs.
 
 mod autoencoder;
 mod conditioning;
+mod generator;
 mod model;
 mod motion;
 mod scheduler;
@@ -12,6 +13,7 @@ mod unet;
 
 pub use autoencoder::{Autoencoder, AutoencoderConfig, AutoencoderOutput};
 pub use conditioning::{tokenize, Conditioning, ConditioningConfig};
+pub use generator::{FlowGenerator, GeneratedFlow};
 pub use model::{denormalise_flow, image_tensor, normalise_flow, normalise_points, Condition, Denoiser, FlowModelConfig};
 pub use motion::{MotionModule, MotionModuleConfig};
 pub use scheduler::{guide, Scheduler};

@@ -15,28 +15,32 @@ pub struct FlowErrors {
     pub visibility_accuracy: f64,
 }
 
+/// The centroid of a point set.
+pub fn centroid(points: &[[f64; 2]]) -> [f64; 2] {
+    let n = points.len().max(1) as f64;
+    points.iter().fold([0.0; 2], |c, p| [c[0] + p[0] / n, c[1] + p[1] / n])
+}
+
+/// The delta-flow of a point set (TASKS.md), from its first positions to
+/// its current ones: centroid translation c(k) - c(0), and rotation
+/// mean_i cross(P_i(k) - c(k), P_i(0) - c(0)) (pixels squared).
+pub fn delta_flow_points(first: &[[f64; 2]], now: &[[f64; 2]]) -> ([f64; 2], f64) {
+    assert_eq!(first.len(), now.len(), "delta-flow of two point sets of different sizes");
+    let n = first.len().max(1) as f64;
+    let (c0, ck) = (centroid(first), centroid(now));
+    let rot = first.iter().zip(now).map(|(p0, p)| ((p[0] - ck[0]) * (p0[1] - c0[1]) - (p[1] - ck[1]) * (p0[0] - c0[0])) / n).sum();
+    ([ck[0] - c0[0], ck[1] - c0[1]], rot)
+}
+
+/// Positions of `points` of `flow` at frame k.
+pub fn positions(flow: &Flow, points: &[usize], k: usize) -> Vec<[f64; 2]> {
+    points.iter().map(|&p| { let (u, v, _) = flow.at(k, p); [u as f64, v as f64] }).collect()
+}
+
 /// The delta-flow of points at frame k (TASKS.md): centroid translation
 /// c(k) - c(0) and rotation mean_i cross(P_i(k) - c(k), P_i(0) - c(0)).
 pub fn delta_flow(flow: &Flow, points: &[usize], k: usize) -> ([f64; 2], f64) {
-    let n = points.len().max(1) as f64;
-    let centroid = |k: usize| {
-        let mut c = [0.0; 2];
-        for &p in points {
-            let (u, v, _) = flow.at(k, p);
-            c[0] += u as f64 / n;
-            c[1] += v as f64 / n;
-        }
-        c
-    };
-    let (c0, ck) = (centroid(0), centroid(k));
-    let mut rot = 0.0;
-    for &p in points {
-        let (u0, v0, _) = flow.at(0, p);
-        let (u, v, _) = flow.at(k, p);
-        let (a, b) = ([u as f64 - ck[0], v as f64 - ck[1]], [u0 as f64 - c0[0], v0 as f64 - c0[1]]);
-        rot += (a[0] * b[1] - a[1] * b[0]) / n;
-    }
-    ([ck[0] - c0[0], ck[1] - c0[1]], rot)
+    delta_flow_points(&positions(flow, points, 0), &positions(flow, points, k))
 }
 
 /// Errors of `predicted` against `truth` on `points` (same T, H, W).

@@ -8,6 +8,7 @@ use anyhow::{bail, Result};
 use nalgebra::{Point3, Vector3};
 
 use super::{Observation, PointTracker, TrackPoint};
+use crate::sim::{Camera, World};
 
 /// Depth slack of the visibility test: a fixed part plus a part growing
 /// with distance (depth-buffer resolution and pixel footprint).
@@ -26,15 +27,21 @@ impl OracleTracker {
     }
 
     /// The world position of point `i` in the world's current state.
-    pub fn world_point(&self, obs: &Observation, i: usize) -> [f64; 3] {
+    pub fn world_point(&self, world: &World, i: usize) -> [f64; 3] {
         let (body, local) = self.points[i];
         match body {
             None => local.into(),
             Some(b) => {
-                let p = Vector3::from(obs.world.body_pos(b)) + obs.world.body_rotation(b) * local;
+                let p = Vector3::from(world.body_pos(b)) + world.body_rotation(b) * local;
                 p.into()
             }
         }
+    }
+
+    /// Pixel positions of every point, without a rendered frame (so with
+    /// no visibility): what the RL reward needs every step, cheaply.
+    pub fn project(&self, world: &World, camera: &Camera) -> Vec<Option<[f64; 2]>> {
+        (0..self.points.len()).map(|i| camera.project(self.world_point(world, i)).map(|[u, v, _]| [u, v])).collect()
     }
 }
 
@@ -70,7 +77,7 @@ impl PointTracker for OracleTracker {
         }
         Ok((0..self.points.len())
             .map(|i| {
-                let p = self.world_point(obs, i);
+                let p = self.world_point(obs.world, i);
                 match obs.camera.project(p) {
                     Some([u, v, z]) => {
                         let visible = obs.camera.is_visible(p, frame, DEPTH_TOLERANCE_M + DEPTH_TOLERANCE_REL * z);

@@ -1,0 +1,273 @@
+//! `genflow train-rl`, `genflow eval` (of a policy) and `genflow bench rl`.
+
+use anyhow::{bail, Context, Result};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::emit;
+use crate::io::write_gif;
+use crate::nn::ComputeDevice;
+use crate::rl::{self, Agent, NoiseConfig, ObsKind, RewardKind, RlConfig, RunConfig};
+use crate::robots::RobotKind;
+
+/// Command-line overrides of the config's `rl` section.
+#[derive(Clone, Debug, Default)]
+pub struct RlOverrides {
+    pub task: Option<String>,
+    pub robot: Option<RobotKind>,
+    pub reward: Option<RewardKind>,
+    pub obs: Option<ObsKind>,
+    pub frames: Option<usize>,
+    pub keypoints: Option<usize>,
+    pub flow_checkpoint: Option<PathBuf>,
+}
+
+impl RlOverrides {
+    pub fn apply(&self, cfg: &mut RlConfig) -> Result<()> {
+        if let Some(t) = &self.task {
+            cfg.task = t.clone();
+        }
+        if let Some(r) = self.robot {
+            cfg.robot = r;
+        }
+        if let Some(r) = self.reward {
+            cfg.reward = r;
+        }
+        if let Some(o) = self.obs {
+            cfg.obs = o;
+        }
+        if let Some(f) = self.frames {
+            cfg.frames = f;
+        }
+        if let Some(k) = self.keypoints {
+            if ![32, 64, 128].contains(&k) {
+                bail!("--keypoints: expected 32, 64 or 128, got {k}");
+            }
+            cfg.keypoints = k;
+        }
+        if let Some(c) = &self.flow_checkpoint {
+            cfg.flow_checkpoint = Some(c.clone());
+        }
+        cfg.validate()
+    }
+}
+
+#[derive(Serialize)]
+pub struct TrainSummary {
+    pub out: String,
+    pub task: String,
+    pub robot: String,
+    pub reward: String,
+    pub obs: String,
+    pub frames: usize,
+    pub episodes: usize,
+    pub seconds: f64,
+    pub frames_per_s: f64,
+    pub final_success_rate: f64,
+    pub best_success_rate: f64,
+    pub evals: Vec<rl::EvalRow>,
+}
+
+pub fn train_rl(cfg: &RlConfig, seed: u64, out: &Path, kind: ComputeDevice, json: bool) -> Result<TrainSummary> {
+    let o = rl::train(cfg, seed, out, kind, json)?;
+    let last = o.evals.last().map(|e| e.success_rate).unwrap_or(0.0);
+    let best = o.evals.iter().map(|e| e.success_rate).fold(0.0, f64::max);
+    let s = TrainSummary {
+        out: out.display().to_string(),
+        task: cfg.task.clone(),
+        robot: cfg.robot.name().into(),
+        reward: cfg.reward.name().into(),
+        obs: cfg.obs.name().into(),
+        frames: o.state.frames,
+        episodes: o.state.episodes,
+        seconds: o.state.seconds,
+        frames_per_s: o.state.frames as f64 / o.state.seconds.max(1e-9),
+        final_success_rate: last,
+        best_success_rate: best,
+        evals: o.evals,
+    };
+    emit(&s, json, |s| {
+        format!(
+            "train-rl {} on {} ({} reward, {} observation): {} frames, {} episodes in {:.0} s ({:.0} frames/s); final eval success {:.0}% (best {:.0}%); curves in {}/success.png and rewards.png",
+            s.task, s.robot, s.reward, s.obs, s.frames, s.episodes, s.seconds, s.frames_per_s, 100.0 * s.final_success_rate, 100.0 * s.best_success_rate, s.out
+        )
+    })?;
+    Ok(s)
+}
+
+/// A trained policy, its config and its environment.
+pub struct Policy {
+    pub cfg: RunConfig,
+    pub agent: Agent,
+    pub env: rl::FlowEnv,
+}
+
+pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) -> Result<Policy> {
+    let path = dir.join("config.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: not a train-rl run (no config.json)", dir.display()))?;
+    let mut cfg: RunConfig = serde_json::from_str(&text).with_context(|| format!("{}: not a train-rl config", path.display()))?;
+    if let Some(n) = noise {
+        cfg.rl.noise = n;
+    }
+    let env = rl::make_env(&cfg.rl, kind, cfg.seed)?;
+    let dev = crate::nn::device(kind, cfg.seed)?;
+    let mut agent = Agent::new(rl::agent_config(&cfg.rl, &env, cfg.seed), &dev);
+    agent.load(dir)?;
+    Ok(Policy { cfg, agent, env })
+}
+
+#[derive(Serialize)]
+pub struct EvalRow {
+    pub setting: String,
+    pub gauss: f64,
+    pub drift: f64,
+    pub success_rate: f64,
+    pub mean_return: f64,
+}
+
+#[derive(Serialize)]
+pub struct EvalSummary {
+    pub checkpoint: String,
+    pub episodes: usize,
+    pub rows: Vec<EvalRow>,
+    pub gif: Option<String>,
+}
+
+/// Parses `gauss=G,drift=D`.
+pub fn parse_noise(s: &str) -> Result<(f64, f64)> {
+    let (mut g, mut d) = (0.0, 0.0);
+    for part in s.split(',') {
+        let (k, v) = part.split_once('=').with_context(|| format!("--noise: expected gauss=G,drift=D, got '{s}'"))?;
+        let v: f64 = v.trim().parse().with_context(|| format!("--noise: '{v}' is not a number"))?;
+        if v < 0.0 {
+            bail!("--noise: {k} must be non-negative, got {v}");
+        }
+        match k.trim() {
+            "gauss" => g = v,
+            "drift" => d = v,
+            other => bail!("--noise: unknown key '{other}' (expected gauss, drift)"),
+        }
+    }
+    Ok((g, d))
+}
+
+pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep: bool, kind: ComputeDevice, json: bool) -> Result<EvalSummary> {
+    if episodes == 0 {
+        bail!("--episodes: expected at least 1");
+    }
+    let mut settings: Vec<(String, f64, f64)> = vec![];
+    if sweep {
+        settings.push(("none".into(), 0.0, 0.0));
+        settings.extend(rl::PAPER_SETTINGS.iter().map(|&(n, g, d)| (n.to_string(), g, d)));
+    } else {
+        let (g, d) = noise.unwrap_or((0.0, 0.0));
+        settings.push((if noise.is_some() { "noise".into() } else { "as trained".into() }, g, d));
+    }
+    let mut rows = Vec::new();
+    let mut gif = None;
+    for (i, (name, g, d)) in settings.iter().enumerate() {
+        let base = load_policy(dir, kind, None)?.cfg.rl.noise;
+        let n = if name == "as trained" { base } else { NoiseConfig { gauss: *g, drift: *d, base_px_480: base.base_px_480 } };
+        let mut p = load_policy(dir, kind, Some(n))?;
+        let mut frames: Vec<Vec<u8>> = Vec::new();
+        let record = i == 0;
+        let (rate, ret, _) = rl::evaluate(&p.agent, &mut p.env, episodes, |env, ep| {
+            if record && ep == 0 {
+                frames.push(env.overlay_frame()?);
+            }
+            Ok(())
+        })?;
+        if record && !frames.is_empty() {
+            let path = dir.join("eval.gif");
+            let s = p.env.image_size();
+            write_gif(&path, &frames, s, s, 10.0)?;
+            gif = Some(path.display().to_string());
+        }
+        rows.push(EvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret });
+    }
+    let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, rows, gif };
+    emit(&s, json, |s| {
+        let mut t = format!("{} over {} episodes\n{:<12} {:>6} {:>6} {:>9} {:>12}\n", s.checkpoint, s.episodes, "noise", "gauss", "drift", "success", "mean return");
+        for r in &s.rows {
+            t.push_str(&format!("{:<12} {:>6.1} {:>6.1} {:>8.0}% {:>12.2}\n", r.setting, r.gauss, r.drift, 100.0 * r.success_rate, r.mean_return));
+        }
+        if let Some(g) = &s.gif {
+            t.push_str(&format!("rollout with generated (yellow) and tracked (cyan) keypoints: {g}"));
+        }
+        t
+    })?;
+    Ok(s)
+}
+
+#[derive(Serialize)]
+struct BenchRow {
+    what: String,
+    per_s: f64,
+    unit: &'static str,
+}
+
+/// Updates/s at the quickstart and the paper network sizes, and env steps/s with the reward.
+pub fn bench_rl(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDevice, json: bool) -> Result<()> {
+    let dev = crate::nn::device(kind, 0)?;
+    let mut rows = Vec::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    for (name, c) in [("quickstart", cfg), ("paper", paper)] {
+        for pixels in [false, true] {
+            let (obs_dim, px) = if pixels { (3 * c.pixels_size * c.pixels_size, Some((3, c.pixels_size))) } else { (40, None) };
+            let ac = rl::AgentConfig { obs_dim, pixels: px, action_dim: 7, feature_dim: c.feature_dim, hidden_dim: c.hidden_dim, lr: c.lr, critic_tau: c.critic_tau, std_clip: c.std_clip, shift_pad: c.shift_pad, seed: 0 };
+            let mut agent = Agent::new(ac, &dev);
+            let mut replay = rl::Replay::new(obs_dim, pixels, 7, 10_000);
+            let obs = || if pixels { rl::Obs::Pixels(vec![128; obs_dim]) } else { rl::Obs::Vector(vec![0.1; obs_dim]) };
+            let mut e = rl::Episode::new(&obs());
+            for _ in 0..c.batch.max(50) {
+                e.push(&[0.0; 7], 0.5, &obs());
+            }
+            replay.add(e);
+            let t0 = Instant::now();
+            let mut n = 0;
+            while t0.elapsed().as_secs_f64() < seconds || n < 2 {
+                let b = replay.sample(c.batch, c.nstep, c.discount, &mut rng);
+                agent.update(&b, 0.2, &mut rng);
+                n += 1;
+            }
+            let kind = if pixels { "pixels 84 px" } else { "vector obs" };
+            rows.push(BenchRow { what: format!("{name} update ({kind}, hidden {}, batch {})", c.hidden_dim, c.batch), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "updates/s" });
+            show(rows.last(), json);
+        }
+    }
+    // Environment steps with tracking and the reward (flow made once; the reset cost is separate).
+    if cfg.flow_checkpoint.is_some() || cfg.reward != RewardKind::Genflow {
+        let mut env = rl::make_env(cfg, kind, 0)?;
+        let t0 = Instant::now();
+        env.reset(0, 0)?;
+        rows.push(BenchRow { what: "reset with flow generation".into(), per_s: 1.0 / t0.elapsed().as_secs_f64(), unit: "resets/s" });
+        show(rows.last(), json);
+        let t0 = Instant::now();
+        let mut steps = 0;
+        let a = vec![0.1f32; env.action_dim()];
+        while t0.elapsed().as_secs_f64() < seconds {
+            let out = env.step(&a)?;
+            steps += cfg.action_repeat;
+            if out.done {
+                env.reset(0, 0)?;
+            }
+        }
+        rows.push(BenchRow { what: format!("env steps with tracking and reward ({} on {})", cfg.task, cfg.robot), per_s: steps as f64 / t0.elapsed().as_secs_f64(), unit: "env steps/s" });
+        show(rows.last(), json);
+    } else {
+        eprintln!("env steps with the reward: skipped (give --flow-checkpoint or set rl.flow_checkpoint)");
+    }
+    if json {
+        println!("{}", serde_json::to_string(&rows)?);
+    }
+    Ok(())
+}
+
+fn show(row: Option<&BenchRow>, json: bool) {
+    if let (Some(r), false) = (row, json) {
+        println!("{:<72} {:>10.1} {}", r.what, r.per_s, r.unit);
+    }
+}

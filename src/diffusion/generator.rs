@@ -1,0 +1,114 @@
+//! A trained flow model ready to generate: from an environment's current
+//! state (first frame, text, keypoints in the object's box) to a flow
+//! post-processed as `collect` does it (moving and segment filters, then a
+//! fixed number of points). `generate` and the RL reward both use it.
+
+use anyhow::{bail, Context, Result};
+use burn::tensor::Device;
+use std::path::Path;
+
+use super::{Autoencoder, Condition, Denoiser, Run};
+use crate::env::Env;
+use crate::flow::{grid_in_box, moving_mask, sample_points, segment_mask, Detector, FilterConfig, Flow, SegmentationDetector};
+use crate::sim::{Frame, Segmentation};
+
+pub struct FlowGenerator {
+    pub run: Run,
+    autoencoder: Autoencoder,
+    denoiser: Denoiser,
+    latent_scale: f32,
+    pub filters: FilterConfig,
+    pub ddim_steps: usize,
+    pub guidance: f32,
+    device: Device,
+}
+
+/// A generated flow with its condition and the points kept by the filters.
+#[derive(Clone, Debug)]
+pub struct GeneratedFlow {
+    pub flow: Flow,
+    pub condition: Condition,
+    /// Grid indices of the kept points (at most `filters.points`).
+    pub points: Vec<usize>,
+    /// The first frame as rendered (RGB and depth).
+    pub first_frame: Frame,
+}
+
+impl FlowGenerator {
+    /// Loads the run in `dir` (its autoencoder and denoiser must be trained).
+    pub fn open(dir: &Path, device: Device) -> Result<Self> {
+        let run = Run::open(dir)?;
+        let latent_scale = run.state.latent_scale.with_context(|| format!("{}: the flow model has no trained denoiser yet", dir.display()))?;
+        let autoencoder = run.load_autoencoder(&device)?;
+        let denoiser = run.load_denoiser(&device)?;
+        let filters = crate::data::Manifest::load(Path::new(&run.state.dataset))
+            .ok()
+            .and_then(|m| serde_json::from_value::<crate::collect::CollectConfig>(m.config).ok())
+            .map(|c| c.filters)
+            .unwrap_or_else(|| crate::config::Config::quickstart().collect.filters);
+        let m = &run.config.model;
+        let (ddim_steps, guidance) = (m.ddim_steps, m.guidance);
+        Ok(Self { run, autoencoder, denoiser, latent_scale, filters, ddim_steps, guidance, device })
+    }
+
+    /// Image size the model was trained on.
+    pub fn image_size(&self) -> usize {
+        self.run.state.image_size
+    }
+
+    /// Frames of a generated flow.
+    pub fn frames(&self) -> usize {
+        self.run.state.t
+    }
+
+    /// A flow for `cond`, unfiltered.
+    pub fn generate(&self, cond: &Condition, seed: u64) -> Flow {
+        let st = &self.run.state;
+        self.denoiser.generate(&self.autoencoder, cond, st.t, st.h, st.w, self.latent_scale, self.ddim_steps, self.guidance, seed, &self.device)
+    }
+
+    /// Renders the environment's current state and generates its flow.
+    pub fn from_env(&self, env: &mut Env, seed: u64) -> Result<GeneratedFlow> {
+        let mut r = env.renderer(self.image_size())?;
+        let frame = env.render(&mut r, true)?;
+        let seg = env.segment(&mut r)?;
+        self.from_frame(env, frame, &seg, seed)
+    }
+
+    /// Generates the flow of a first frame (rendered at the model's size,
+    /// with its segmentation) of `env`'s task; the kept points pass the
+    /// moving filter and lie on the task's object (the points on the object
+    /// only, should nothing move).
+    pub fn from_frame(&self, env: &Env, frame: Frame, seg: &Segmentation, seed: u64) -> Result<GeneratedFlow> {
+        let st = &self.run.state;
+        let size = st.image_size;
+        if frame.width != size || frame.height != size {
+            bail!("a {}x{} frame for a flow model trained on {size}x{size} images", frame.width, frame.height);
+        }
+        let bodies = env.task().object_bodies().to_vec();
+        let text = env.spec().description.to_string();
+        let bbox = SegmentationDetector::default().detect(&frame, seg, &bodies, &text).context("the task's object is not in view")?;
+        let keypoints = grid_in_box(&bbox, st.h, st.w);
+        let on = segment_mask(&keypoints, seg, &bodies, self.filters.segment_rule, self.filters.area_threshold(size));
+        let condition = Condition { text, image: frame.rgb.clone(), size, keypoints };
+        let flow = self.generate(&condition, seed);
+        let points = self.filter(&flow, Some(&on), seed);
+        Ok(GeneratedFlow { flow, condition, points, first_frame: frame })
+    }
+
+    /// The post-processing of `collect`: moving filter (and the segment
+    /// filter where `on_object` is given), then `filters.points` points.
+    /// When nothing passes the moving filter, the points on the object are used.
+    pub fn filter(&self, flow: &Flow, on_object: Option<&[bool]>, seed: u64) -> Vec<usize> {
+        let moving = moving_mask(flow, self.filters.moving_threshold(self.image_size()));
+        let keep: Vec<bool> = match on_object {
+            Some(on) => moving.iter().zip(on).map(|(a, b)| *a && *b).collect(),
+            None => moving.clone(),
+        };
+        let points = sample_points(&keep, self.filters.points, seed);
+        match (points.is_empty(), on_object) {
+            (true, Some(on)) => sample_points(on, self.filters.points, seed),
+            _ => points,
+        }
+    }
+}

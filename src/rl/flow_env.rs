@@ -1,0 +1,341 @@
+//! The RL environment: a task on a robot with DrQ-v2's action repeat, the
+//! generated flow of each episode's first frame, the tracked keypoints,
+//! the phase reward and the policy's observation.
+//!
+//! At every reset the first frame is rendered, the flow model generates
+//! its flow (made once per initial condition and kept), the filters keep
+//! up to `keypoints` points, and the tracker starts on their first-frame
+//! pixels. Every environment step the tracker reads where the points are
+//! (the oracle projects them without rendering, since the reward does not
+//! need their visibility), the observed delta-flow is compared with the
+//! generated one at the matching flow frame, and the phase reward is summed
+//! over the action repeat. Episodes run to `episode_steps` (time limit
+//! only): success is reported, and rewarded, in every step it holds.
+
+use anyhow::{bail, Result};
+use image::{Rgb, RgbImage};
+use std::collections::HashMap;
+use std::rc::Rc;
+
+use super::config::{ActionSpace, ObsKind, RewardKind, RlConfig};
+use super::noise::perturb;
+use super::replay::Obs;
+use super::reward::{r_delta, reward, DeltaFlow, RewardTerms};
+use crate::diffusion::FlowGenerator;
+use crate::env::Env;
+use crate::flow::positions;
+use crate::sim::{Camera, Renderer};
+use crate::tracker::{Observation, OracleTracker, PointTracker, TrackerKind};
+
+/// One initial condition's generated flow, reduced to the kept points.
+#[derive(Clone, Debug)]
+pub struct EpisodeFlow {
+    /// [T][K] pixel positions of the kept points.
+    pub tracks: Vec<Vec<[f64; 2]>>,
+    /// First-frame pixels the tracker starts from (the grid keypoints).
+    pub queries: Vec<[f32; 2]>,
+    pub first_rgb: Vec<u8>,
+}
+
+impl EpisodeFlow {
+    pub fn frames(&self) -> usize {
+        self.tracks.len()
+    }
+    pub fn delta(&self, k: usize, size: f64) -> DeltaFlow {
+        DeltaFlow::of(&self.tracks[0], &self.tracks[k.min(self.frames() - 1)], size)
+    }
+    pub fn centroid(&self, k: usize) -> [f64; 2] {
+        crate::flow::centroid(&self.tracks[k.min(self.frames() - 1)])
+    }
+}
+
+/// What one agent step reports.
+#[derive(Clone, Debug)]
+pub struct StepOut {
+    pub obs: Obs,
+    /// Summed over the action repeat.
+    pub terms: RewardTerms,
+    pub success: bool,
+    pub done: bool,
+    /// Environment steps taken (the action repeat, fewer at the time limit).
+    pub env_steps: usize,
+}
+
+pub struct FlowEnv {
+    pub env: Env,
+    cfg: RlConfig,
+    generator: Option<Rc<FlowGenerator>>,
+    renderer: Renderer,
+    pixels: Option<Renderer>,
+    camera: Camera,
+    cache: HashMap<u64, Rc<EpisodeFlow>>,
+    flow: Option<EpisodeFlow>,
+    tracker: OracleTracker,
+    first: Vec<[f64; 2]>,
+    now: Vec<[f64; 2]>,
+    centroid_3d: [f64; 3],
+    steps: usize,
+    action_dim: usize,
+}
+
+impl FlowEnv {
+    pub fn new(cfg: &RlConfig, generator: Option<Rc<FlowGenerator>>) -> Result<Self> {
+        if cfg.tracker == TrackerKind::Learned {
+            bail!("rl.tracker: the learned tracker is not built yet (issue 8); use 'oracle'");
+        }
+        let needs_flow = cfg.reward == RewardKind::Genflow || matches!(cfg.obs, ObsKind::Flow | ObsKind::Keypoints);
+        if needs_flow && generator.is_none() {
+            bail!("rl.flow_checkpoint: reward '{}' with observation '{}' needs a trained flow model", cfg.reward.name(), cfg.obs.name());
+        }
+        let env = Env::new(&cfg.task, cfg.robot)?;
+        let size = generator.as_ref().map(|g| g.image_size()).unwrap_or(cfg.image_size);
+        let renderer = env.renderer(size)?;
+        let pixels = if cfg.obs == ObsKind::Pixels { Some(env.renderer(cfg.pixels_size)?) } else { None };
+        let camera = env.camera(size, size);
+        let full = env.robot().action_dim();
+        let action_dim = match (cfg.action_space, full) {
+            (ActionSpace::Position, 7) => 4,
+            _ => full,
+        };
+        let mut cfg = cfg.clone();
+        cfg.image_size = size;
+        Ok(Self {
+            env,
+            cfg,
+            generator,
+            renderer,
+            pixels,
+            camera,
+            cache: HashMap::new(),
+            flow: None,
+            tracker: OracleTracker::new(),
+            first: Vec::new(),
+            now: Vec::new(),
+            centroid_3d: [0.0; 3],
+            steps: 0,
+            action_dim,
+        })
+    }
+
+    /// Size of the policy's action.
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+
+    /// Size of the observation (bytes for pixels), and (channels, size) for pixels.
+    pub fn obs_spec(&self) -> (usize, Option<(usize, usize)>) {
+        let robot = self.env.robot().proprio(self.env.world()).len();
+        match self.cfg.obs {
+            ObsKind::Flow => (robot + 14, None),
+            ObsKind::Keypoints => (robot + 3 * self.cfg.keypoints + 1, None),
+            ObsKind::Pixels => (3 * self.cfg.pixels_size * self.cfg.pixels_size, Some((3, self.cfg.pixels_size))),
+            ObsKind::State => (robot + 7 * self.env.task().object_bodies().len() + 1, None),
+        }
+    }
+
+    pub fn image_size(&self) -> usize {
+        self.cfg.image_size
+    }
+
+    pub fn flow(&self) -> Option<&EpisodeFlow> {
+        self.flow.as_ref()
+    }
+
+    /// The generated flow of the initial condition of `seed` (made once).
+    fn episode_flow(&mut self, seed: u64, frame: crate::sim::Frame, seg: &crate::sim::Segmentation) -> Result<Option<Rc<EpisodeFlow>>> {
+        let Some(generator) = self.generator.clone() else { return Ok(None) };
+        if let Some(f) = self.cache.get(&seed) {
+            return Ok(Some(f.clone()));
+        }
+        let g = generator.from_frame(&self.env, frame, seg, seed)?;
+        let mut points = g.points.clone();
+        points.truncate(self.cfg.keypoints);
+        if points.is_empty() {
+            bail!("the generated flow of seed {seed} has no point on the task's object");
+        }
+        let tracks = (0..g.flow.t).map(|k| positions(&g.flow, &points, k)).collect();
+        let queries = points.iter().map(|&p| g.condition.keypoints[p]).collect();
+        let f = Rc::new(EpisodeFlow { tracks, queries, first_rgb: g.condition.image });
+        self.cache.insert(seed, f.clone());
+        Ok(Some(f))
+    }
+
+    /// Starts an episode from the initial condition drawn with `seed`;
+    /// `noise_seed` draws the noise on the generated flow (when configured).
+    pub fn reset(&mut self, seed: u64, noise_seed: u64) -> Result<Obs> {
+        self.env.reset(seed)?;
+        self.steps = 0;
+        let frame = self.env.render(&mut self.renderer, true)?;
+        let seg = self.env.segment(&mut self.renderer)?;
+        let flow = self.episode_flow(seed, frame.clone(), &seg)?;
+        let queries: Vec<[f32; 2]> = match &flow {
+            Some(f) => f.queries.clone(),
+            None => {
+                // No flow model: track points on the object's pixels.
+                let bodies = self.env.task().object_bodies().to_vec();
+                let mask = seg.mask_of(&bodies);
+                let on: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
+                let step = (on.len() / self.cfg.keypoints.max(1)).max(1);
+                on.iter().step_by(step).take(self.cfg.keypoints).map(|&i| [(i % frame.width) as f32 + 0.5, (i / frame.width) as f32 + 0.5]).collect()
+            }
+        };
+        let obs = Observation { frame: &frame, segmentation: Some(&seg), camera: &self.camera, world: self.env.world() };
+        self.tracker.start(&obs, &queries)?;
+        self.first = self.tracked(None);
+        self.now = self.first.clone();
+        let n = queries.len().max(1) as f64;
+        self.centroid_3d = (0..queries.len()).fold([0.0; 3], |c, i| {
+            let p = self.tracker.world_point(self.env.world(), i);
+            [c[0] + p[0] / n, c[1] + p[1] / n, c[2] + p[2] / n]
+        });
+        self.flow = flow.map(|f| {
+            let mut f = (*f).clone();
+            perturb(&mut f.tracks, &self.cfg.noise, self.cfg.image_size, noise_seed);
+            f
+        });
+        self.observe()
+    }
+
+    /// Where the tracked points are now (the last known place for a point behind the camera).
+    fn tracked(&self, last: Option<&[[f64; 2]]>) -> Vec<[f64; 2]> {
+        self.tracker
+            .project(self.env.world(), &self.camera)
+            .into_iter()
+            .enumerate()
+            .map(|(i, p)| p.unwrap_or_else(|| last.map(|l| l[i]).unwrap_or([0.0, 0.0])))
+            .collect()
+    }
+
+    /// The flow frame matching environment step `s`.
+    pub fn flow_frame(&self, s: usize) -> usize {
+        let t = self.flow.as_ref().map(|f| f.frames()).unwrap_or(1);
+        ((s as f64 * (t - 1) as f64 / self.cfg.flow_horizon as f64).round() as usize).min(t - 1)
+    }
+
+    /// The observed delta-flow now.
+    pub fn observed_delta(&self) -> DeltaFlow {
+        DeltaFlow::of(&self.first, &self.now, self.cfg.image_size as f64)
+    }
+
+    fn full_action(&self, action: &[f32]) -> Vec<f64> {
+        let a: Vec<f64> = action.iter().map(|&v| v as f64).collect();
+        let full = self.env.robot().action_dim();
+        if a.len() == 4 && full == 7 {
+            vec![a[0], a[1], a[2], 0.0, 0.0, 0.0, a[3]]
+        } else {
+            a
+        }
+    }
+
+    /// Applies `action` for `action_repeat` environment steps.
+    pub fn step(&mut self, action: &[f32]) -> Result<StepOut> {
+        if action.len() != self.action_dim {
+            bail!("an action of {} numbers, the policy's action has {}", action.len(), self.action_dim);
+        }
+        let full = self.full_action(action);
+        let mut terms = RewardTerms::default();
+        let mut success = false;
+        let size = self.cfg.image_size as f64;
+        let start = self.steps;
+        for _ in 0..self.cfg.action_repeat {
+            if self.steps >= self.cfg.episode_steps {
+                break;
+            }
+            let info = self.env.step(&full)?;
+            self.steps += 1;
+            self.now = self.tracked(Some(&self.now));
+            let match_ = match &self.flow {
+                Some(f) if self.cfg.reward == RewardKind::Genflow => r_delta(&self.observed_delta(), &f.delta(self.flow_frame(self.steps), size), self.cfg.reward_params.c),
+                _ => 0.0,
+            };
+            terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &info.phase, match_));
+            success |= info.phase.success;
+        }
+        let done = self.steps >= self.cfg.episode_steps;
+        Ok(StepOut { obs: self.observe()?, terms, success, done, env_steps: self.steps - start })
+    }
+
+    fn normalised(&self, p: [f64; 2]) -> [f32; 2] {
+        let s = self.cfg.image_size as f64;
+        [(p[0] / s * 2.0 - 1.0) as f32, (p[1] / s * 2.0 - 1.0) as f32]
+    }
+
+    /// The policy's observation now.
+    pub fn observe(&mut self) -> Result<Obs> {
+        let progress = self.steps as f32 / self.cfg.episode_steps as f32;
+        let robot: Vec<f32> = self.env.robot().proprio(self.env.world()).into_iter().map(|v| v as f32).collect();
+        let size = self.cfg.image_size as f64;
+        Ok(match self.cfg.obs {
+            ObsKind::Flow => {
+                let mut o = robot;
+                o.extend(self.normalised(crate::flow::centroid(&self.now)));
+                o.extend(self.observed_delta().to_vec().map(|v| v as f32));
+                let ahead = self.flow_frame(self.steps + self.cfg.lookahead * self.cfg.action_repeat);
+                match &self.flow {
+                    Some(f) => {
+                        o.extend(self.normalised(f.centroid(ahead)));
+                        o.extend(f.delta(ahead, size).to_vec().map(|v| v as f32));
+                    }
+                    None => o.extend([0.0; 5]),
+                }
+                o.extend(self.centroid_3d.map(|v| v as f32));
+                o.push(progress);
+                Obs::Vector(o)
+            }
+            ObsKind::Keypoints => {
+                let mut o = Vec::with_capacity(3 * self.cfg.keypoints + robot.len() + 1);
+                for i in 0..self.cfg.keypoints {
+                    match self.now.get(i) {
+                        Some(&p) => {
+                            let inside = p[0] >= 0.0 && p[1] >= 0.0 && p[0] < size && p[1] < size;
+                            o.extend(self.normalised(p));
+                            o.push(inside as u8 as f32);
+                        }
+                        None => o.extend([0.0; 3]),
+                    }
+                }
+                o.extend(robot);
+                o.push(progress);
+                Obs::Vector(o)
+            }
+            ObsKind::Pixels => {
+                let r = self.pixels.as_mut().expect("a pixel renderer for pixel observations");
+                let frame = self.env.render(r, false)?;
+                let plane = frame.width * frame.height;
+                let mut chw = vec![0u8; 3 * plane];
+                for (i, px) in frame.rgb.chunks(3).enumerate() {
+                    for c in 0..3 {
+                        chw[c * plane + i] = px[c];
+                    }
+                }
+                Obs::Pixels(chw)
+            }
+            ObsKind::State => {
+                let mut o = robot;
+                for pose in self.env.task().object_poses(self.env.world()) {
+                    o.extend(pose.map(|v| v as f32));
+                }
+                o.push(progress);
+                Obs::Vector(o)
+            }
+        })
+    }
+
+    /// The current frame with the generated keypoints at the matching flow
+    /// frame (yellow) and the tracked keypoints (cyan) drawn on it.
+    pub fn overlay_frame(&mut self) -> Result<Vec<u8>> {
+        let frame = self.env.render(&mut self.renderer, false)?;
+        let s = self.cfg.image_size as u32;
+        let mut img = RgbImage::from_raw(s, s, frame.rgb).expect("S x S x 3");
+        let r = (s as i32 / 128).max(1);
+        if let Some(f) = &self.flow {
+            for p in &f.tracks[self.flow_frame(self.steps)] {
+                imageproc::drawing::draw_filled_circle_mut(&mut img, (p[0] as i32, p[1] as i32), r, Rgb([255, 220, 0]));
+            }
+        }
+        for p in &self.now {
+            imageproc::drawing::draw_filled_circle_mut(&mut img, (p[0] as i32, p[1] as i32), r, Rgb([0, 230, 255]));
+        }
+        Ok(img.into_raw())
+    }
+}

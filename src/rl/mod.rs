@@ -1,0 +1,21 @@
+//! Reinforcement learning with the flow-shaped reward: DrQ-v2 (networks,
+//! learner, replay), the phase reward with the delta-flow term, the noise
+//! model on generated flows, the RL environment (action repeat, generated
+//! flow, tracking, observations), training and evaluation.
+
+mod agent;
+mod config;
+mod flow_env;
+mod networks;
+mod noise;
+mod replay;
+mod reward;
+mod train;
+
+pub use agent::{random_shift, Agent, AgentConfig, UpdateMetrics};
+pub use config::{ActionSpace, NoiseConfig, ObsKind, RewardConfig, RewardKind, RlConfig};
+pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};
+pub use noise::{perturb, PAPER_SETTINGS};
+pub use replay::{Batch, Episode, Obs, Replay};
+pub use reward::{r_delta, reward, DeltaFlow, RewardTerms};
+pub use train::{agent_config, evaluate, make_env, train, train_seed, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, EVAL_SEED_BASE};

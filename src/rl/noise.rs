@@ -1,0 +1,103 @@
+//! The noise model on generated flows (supplementary 5.1): a Gaussian
+//! random walk added cumulatively along each point's trajectory, plus a
+//! Brownian bridge from no offset at the first frame to a perturbed
+//! endpoint, shared by all points (the goal drifts). Both scale a base
+//! deviation: the walk's per-frame std is `gauss * base`, the bridge's
+//! per-frame std is `drift * base`, so its endpoint moves by about
+//! `drift * base * sqrt(T - 1)` (28 px at 480 px for base 5 px, T = 32,
+//! drift 1: the paper's "drifted by >= 20 pixels").
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use super::config::NoiseConfig;
+
+/// The paper's four settings: small Gaussian, large Gaussian, small drift, large drift.
+pub const PAPER_SETTINGS: [(&str, f64, f64); 4] = [("small gauss", 1.0, 0.0), ("large gauss", 4.0, 0.0), ("small drift", 2.0, 1.0), ("large drift", 2.0, 2.0)];
+
+/// Perturbs trajectories `tracks[frame][point]` (pixels, image `size` wide) in place.
+pub fn perturb(tracks: &mut [Vec<[f64; 2]>], noise: &NoiseConfig, size: usize, seed: u64) {
+    let t = tracks.len();
+    if t < 2 || (noise.gauss == 0.0 && noise.drift == 0.0) {
+        return;
+    }
+    let base = noise.base_px_480 * size as f64 / 480.0;
+    let n = tracks[0].len();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let std_normal = Normal::new(0.0, 1.0).expect("unit normal");
+    // Random walk per point.
+    let sg = noise.gauss * base;
+    if sg > 0.0 {
+        for p in 0..n {
+            let mut w = [0.0; 2];
+            for frame in tracks.iter_mut().skip(1) {
+                w[0] += sg * std_normal.sample(&mut rng);
+                w[1] += sg * std_normal.sample(&mut rng);
+                frame[p][0] += w[0];
+                frame[p][1] += w[1];
+            }
+        }
+    }
+    // One Brownian bridge for the whole flow: a walk W, then W_k - (k / (T-1)) (W_end - E),
+    // which starts at 0 and ends at the drawn endpoint offset E.
+    let sd = noise.drift * base;
+    if sd > 0.0 {
+        let mut walk = vec![[0.0; 2]; t];
+        for k in 1..t {
+            walk[k] = [walk[k - 1][0] + sd * std_normal.sample(&mut rng), walk[k - 1][1] + sd * std_normal.sample(&mut rng)];
+        }
+        let end_std = sd * ((t - 1) as f64).sqrt();
+        let end = [end_std * std_normal.sample(&mut rng), end_std * std_normal.sample(&mut rng)];
+        for (k, frame) in tracks.iter_mut().enumerate() {
+            let s = k as f64 / (t - 1) as f64;
+            let off = [walk[k][0] - s * (walk[t - 1][0] - end[0]), walk[k][1] - s * (walk[t - 1][1] - end[1])];
+            for p in frame.iter_mut() {
+                p[0] += off[0];
+                p[1] += off[1];
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn still(t: usize, n: usize) -> Vec<Vec<[f64; 2]>> {
+        vec![vec![[64.0, 64.0]; n]; t]
+    }
+
+    #[test]
+    fn no_noise_changes_nothing_and_the_first_frame_stays() {
+        let mut a = still(32, 8);
+        perturb(&mut a, &NoiseConfig { gauss: 0.0, drift: 0.0, base_px_480: 5.0 }, 128, 1);
+        assert_eq!(a, still(32, 8));
+        let mut b = still(32, 8);
+        perturb(&mut b, &NoiseConfig { gauss: 2.0, drift: 2.0, base_px_480: 5.0 }, 128, 1);
+        assert_eq!(b[0], still(1, 8)[0]);
+        assert_ne!(b, still(32, 8));
+    }
+
+    #[test]
+    fn walk_and_bridge_have_the_documented_spread() {
+        // Over many seeds: the walk's endpoint std is gauss * base * sqrt(T-1) per axis,
+        // and the bridge moves every point by the same offset.
+        let (t, seeds) = (32, 400);
+        let base = 5.0 * 480.0 / 480.0;
+        let mut sq = 0.0;
+        for s in 0..seeds {
+            let mut a = still(t, 1);
+            perturb(&mut a, &NoiseConfig { gauss: 1.0, drift: 0.0, base_px_480: 5.0 }, 480, s);
+            sq += (a[t - 1][0][0] - 64.0).powi(2);
+        }
+        let std = (sq / seeds as f64).sqrt();
+        let expected = base * ((t - 1) as f64).sqrt();
+        assert!((std / expected - 1.0).abs() < 0.15, "walk endpoint std {std} vs {expected}");
+        let mut b = still(t, 4);
+        perturb(&mut b, &NoiseConfig { gauss: 0.0, drift: 1.0, base_px_480: 5.0 }, 480, 3);
+        for frame in &b {
+            assert!(frame.iter().all(|p| p == &frame[0]), "the bridge is shared by all points");
+        }
+    }
+}

@@ -1,0 +1,264 @@
+//! The replay buffer: whole episodes, oldest dropped beyond the capacity
+//! (in transitions), n-step sampling. Vector observations are stored as f32,
+//! pixel observations compactly as u8. Episodes end at the time limit, so
+//! every n-step target bootstraps from the observation it lands on.
+
+use anyhow::{bail, Result};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
+use std::path::Path;
+
+use crate::io::{Npz, NpzReader};
+
+/// One observation: a vector, or an image (C x H x W bytes).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Obs {
+    Vector(Vec<f32>),
+    Pixels(Vec<u8>),
+}
+
+impl Obs {
+    pub fn len(&self) -> usize {
+        match self {
+            Obs::Vector(v) => v.len(),
+            Obs::Pixels(p) => p.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// An episode being recorded, then stored: observations 0..=steps, and
+/// the action and reward of each step.
+#[derive(Clone, Debug, Default)]
+pub struct Episode {
+    obs_f32: Vec<f32>,
+    obs_u8: Vec<u8>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    steps: usize,
+}
+
+impl Episode {
+    pub fn new(first: &Obs) -> Self {
+        let mut e = Episode::default();
+        e.push_obs(first);
+        e
+    }
+    fn push_obs(&mut self, o: &Obs) {
+        match o {
+            Obs::Vector(v) => self.obs_f32.extend_from_slice(v),
+            Obs::Pixels(p) => self.obs_u8.extend_from_slice(p),
+        }
+    }
+    /// Records one step: its action, its reward and the observation after it.
+    pub fn push(&mut self, action: &[f32], reward: f32, next: &Obs) {
+        self.actions.extend_from_slice(action);
+        self.rewards.push(reward);
+        self.push_obs(next);
+        self.steps += 1;
+    }
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+}
+
+/// A sampled batch, row-major.
+pub struct Batch {
+    pub obs: Obs,
+    pub action: Vec<f32>,
+    /// n-step discounted reward sum.
+    pub reward: Vec<f32>,
+    /// gamma^k of the bootstrap, k the steps summed.
+    pub discount: Vec<f32>,
+    pub next_obs: Obs,
+    pub size: usize,
+}
+
+pub struct Replay {
+    pub obs_dim: usize,
+    pub pixels: bool,
+    pub action_dim: usize,
+    capacity: usize,
+    episodes: VecDeque<Episode>,
+    transitions: usize,
+    /// Cumulative transitions, rebuilt after each change.
+    offsets: Vec<usize>,
+}
+
+impl Replay {
+    pub fn new(obs_dim: usize, pixels: bool, action_dim: usize, capacity: usize) -> Self {
+        Self { obs_dim, pixels, action_dim, capacity, episodes: VecDeque::new(), transitions: 0, offsets: Vec::new() }
+    }
+
+    pub fn len(&self) -> usize {
+        self.transitions
+    }
+    pub fn is_empty(&self) -> bool {
+        self.transitions == 0
+    }
+    pub fn episodes(&self) -> usize {
+        self.episodes.len()
+    }
+
+    pub fn add(&mut self, e: Episode) {
+        if e.steps == 0 {
+            return;
+        }
+        self.transitions += e.steps;
+        self.episodes.push_back(e);
+        while self.transitions > self.capacity && self.episodes.len() > 1 {
+            let old = self.episodes.pop_front().expect("non-empty");
+            self.transitions -= old.steps;
+        }
+        self.offsets.clear();
+        let mut acc = 0;
+        for e in &self.episodes {
+            self.offsets.push(acc);
+            acc += e.steps;
+        }
+    }
+
+    fn obs_of(&self, e: &Episode, t: usize, f: &mut Vec<f32>, u: &mut Vec<u8>) {
+        let d = self.obs_dim;
+        if self.pixels {
+            u.extend_from_slice(&e.obs_u8[t * d..(t + 1) * d]);
+        } else {
+            f.extend_from_slice(&e.obs_f32[t * d..(t + 1) * d]);
+        }
+    }
+
+    /// `size` transitions drawn uniformly, with n-step returns.
+    pub fn sample(&self, size: usize, nstep: usize, gamma: f64, rng: &mut ChaCha8Rng) -> Batch {
+        assert!(self.transitions > 0, "sampling an empty replay buffer");
+        let (mut of, mut ou, mut nf, mut nu) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut action = Vec::with_capacity(size * self.action_dim);
+        let (mut reward, mut discount) = (Vec::with_capacity(size), Vec::with_capacity(size));
+        for _ in 0..size {
+            let g = rng.random_range(0..self.transitions);
+            let i = self.offsets.partition_point(|&o| o <= g) - 1;
+            let e = &self.episodes[i];
+            let t = g - self.offsets[i];
+            let k = nstep.min(e.steps - t);
+            let (mut r, mut disc) = (0.0, 1.0);
+            for j in 0..k {
+                r += disc * e.rewards[t + j] as f64;
+                disc *= gamma;
+            }
+            self.obs_of(e, t, &mut of, &mut ou);
+            self.obs_of(e, t + k, &mut nf, &mut nu);
+            action.extend_from_slice(&e.actions[t * self.action_dim..(t + 1) * self.action_dim]);
+            reward.push(r as f32);
+            discount.push(disc as f32);
+        }
+        let wrap = |f: Vec<f32>, u: Vec<u8>| if self.pixels { Obs::Pixels(u) } else { Obs::Vector(f) };
+        Batch { obs: wrap(of, ou), action, reward, discount, next_obs: wrap(nf, nu), size }
+    }
+
+    /// Writes the buffer to `path` (.npz, atomically).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let steps: Vec<i64> = self.episodes.iter().map(|e| e.steps as i64).collect();
+        let n_obs: usize = self.episodes.iter().map(|e| e.steps + 1).sum();
+        let mut npz = Npz::new();
+        npz.i64("steps", &[steps.len()], steps)
+            .i64("dims", &[2], vec![self.obs_dim as i64, self.action_dim as i64])
+            .f32("actions", &[self.transitions, self.action_dim], self.episodes.iter().flat_map(|e| e.actions.iter().copied()).collect())
+            .f32("rewards", &[self.transitions], self.episodes.iter().flat_map(|e| e.rewards.iter().copied()).collect());
+        if self.pixels {
+            npz.u8("obs", &[n_obs, self.obs_dim], self.episodes.iter().flat_map(|e| e.obs_u8.iter().copied()).collect());
+        } else {
+            npz.f32("obs", &[n_obs, self.obs_dim], self.episodes.iter().flat_map(|e| e.obs_f32.iter().copied()).collect());
+        }
+        npz.save(path)
+    }
+
+    /// Reads a buffer written by `save` into this (empty) one.
+    pub fn load(&mut self, path: &Path) -> Result<()> {
+        let mut r = NpzReader::open(path)?;
+        let dims = r.f64_shaped("dims", &[2])?;
+        if dims != [self.obs_dim as f64, self.action_dim as f64] {
+            bail!("{}: replay of observations {} and actions {}, this run has {} and {}", path.display(), dims[0], dims[1], self.obs_dim, self.action_dim);
+        }
+        let steps: Vec<usize> = r.f64("steps")?.0.into_iter().map(|s| s as usize).collect();
+        let total: usize = steps.iter().sum();
+        let actions = r.f64_shaped("actions", &[total, self.action_dim])?;
+        let rewards = r.f64_shaped("rewards", &[total])?;
+        let obs = r.f64_shaped("obs", &[total + steps.len(), self.obs_dim])?;
+        let (mut a, mut o) = (0, 0);
+        for s in steps {
+            let d = self.obs_dim;
+            let obs_slice = &obs[o * d..(o + s + 1) * d];
+            let mut e = Episode {
+                actions: actions[a * self.action_dim..(a + s) * self.action_dim].iter().map(|&v| v as f32).collect(),
+                rewards: rewards[a..a + s].iter().map(|&v| v as f32).collect(),
+                steps: s,
+                ..Default::default()
+            };
+            if self.pixels {
+                e.obs_u8 = obs_slice.iter().map(|&v| v as u8).collect();
+            } else {
+                e.obs_f32 = obs_slice.iter().map(|&v| v as f32).collect();
+            }
+            self.add(e);
+            a += s;
+            o += s + 1;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn episode(start: f32, steps: usize) -> Episode {
+        let mut e = Episode::new(&Obs::Vector(vec![start]));
+        for t in 0..steps {
+            e.push(&[t as f32], 1.0, &Obs::Vector(vec![start + t as f32 + 1.0]));
+        }
+        e
+    }
+
+    #[test]
+    fn nstep_sums_and_bootstraps_within_the_episode() {
+        let mut r = Replay::new(1, false, 1, 1000);
+        r.add(episode(0.0, 5));
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let b = r.sample(200, 3, 0.5, &mut rng);
+        let (Obs::Vector(o), Obs::Vector(n)) = (&b.obs, &b.next_obs) else { panic!() };
+        for i in 0..b.size {
+            let t = o[i] as usize;
+            let k = 3.min(5 - t);
+            assert_eq!(n[i] as usize, t + k, "next obs is k steps on");
+            assert_eq!(b.action[i] as usize, t);
+            let expected: f64 = (0..k).map(|j| 0.5f64.powi(j as i32)).sum();
+            assert!((b.reward[i] as f64 - expected).abs() < 1e-6);
+            assert!((b.discount[i] as f64 - 0.5f64.powi(k as i32)).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn capacity_drops_the_oldest_and_save_load_round_trips() {
+        let mut r = Replay::new(1, false, 1, 10);
+        for i in 0..4 {
+            r.add(episode(100.0 * i as f32, 4));
+        }
+        assert_eq!((r.episodes(), r.len()), (2, 8), "the oldest episodes went");
+        let dir = std::env::temp_dir().join(format!("genflow-replay-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("replay.npz");
+        r.save(&path).unwrap();
+        let mut back = Replay::new(1, false, 1, 10);
+        back.load(&path).unwrap();
+        let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
+        let (x, y) = (r.sample(50, 3, 0.9, &mut a), back.sample(50, 3, 0.9, &mut b));
+        assert_eq!((x.obs, x.next_obs, x.action, x.reward), (y.obs, y.next_obs, y.action, y.reward));
+        let mut wrong = Replay::new(2, false, 1, 10);
+        let err = wrong.load(&path).unwrap_err().to_string();
+        assert!(err.contains("replay.npz") && err.contains("observations"), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -1,0 +1,311 @@
+//! `genflow train-rl`: DrQ-v2 on one task with the chosen reward and
+//! observation. A run folder holds `config.json` (the resolved `rl`
+//! section and seed), `train.csv` (one row per episode), `eval.csv`,
+//! `success.png` and `rewards.png`, the networks (SafeTensors), the replay
+//! buffer (`replay.npz`) and `state.json`. A killed run, started again with
+//! the same config, resumes from its last checkpoint (networks, replay,
+//! counters; Adam's moments restart). A NaN loss stops training with a
+//! message and keeps the last good checkpoint.
+
+use anyhow::{bail, Context, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::time::Instant;
+
+use super::agent::{Agent, AgentConfig};
+use super::config::RlConfig;
+use super::flow_env::FlowEnv;
+use super::replay::{Episode, Replay};
+use super::reward::RewardTerms;
+use crate::diffusion::FlowGenerator;
+use crate::io::{line_plot_png, write_atomic};
+use crate::nn::{device, ComputeDevice};
+
+/// Reset seeds of evaluation episodes start here (training starts use 0..).
+pub const EVAL_SEED_BASE: u64 = 1_000_000;
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RlState {
+    pub frames: usize,
+    pub agent_steps: usize,
+    pub episodes: usize,
+    pub finished: bool,
+    pub seconds: f64,
+}
+
+/// One training episode.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRow {
+    pub frame: usize,
+    pub episode: usize,
+    pub episode_return: f64,
+    pub success: bool,
+    pub reach: f64,
+    pub subgoal: f64,
+    pub flow: f64,
+    pub success_reward: f64,
+    pub critic_loss: Option<f64>,
+    pub frames_per_s: f64,
+}
+
+/// One evaluation.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EvalRow {
+    pub frame: usize,
+    pub success_rate: f64,
+    pub mean_return: f64,
+}
+
+/// The saved config of a run: what it was trained with.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    pub seed: u64,
+    pub rl: RlConfig,
+}
+
+/// The reset seed of training episode `episode`.
+pub fn train_seed(cfg: &RlConfig, seed: u64, episode: usize) -> u64 {
+    if cfg.train_starts == 0 {
+        return 100_000 + episode as u64;
+    }
+    ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9).wrapping_add(episode as u64)).random_range(0..cfg.train_starts as u64)
+}
+
+/// The environment, flow model included, for a run's config.
+pub fn make_env(cfg: &RlConfig, kind: ComputeDevice, seed: u64) -> Result<FlowEnv> {
+    let generator = match &cfg.flow_checkpoint {
+        Some(dir) => {
+            let mut g = FlowGenerator::open(dir, device(kind, seed)?).with_context(|| format!("rl.flow_checkpoint {}", dir.display()))?;
+            if cfg.ddim_steps > 0 {
+                g.ddim_steps = cfg.ddim_steps;
+            }
+            Some(Rc::new(g))
+        }
+        None => None,
+    };
+    FlowEnv::new(cfg, generator)
+}
+
+pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64) -> AgentConfig {
+    let (obs_dim, pixels) = env.obs_spec();
+    AgentConfig {
+        obs_dim,
+        pixels,
+        action_dim: env.action_dim(),
+        feature_dim: cfg.feature_dim,
+        hidden_dim: cfg.hidden_dim,
+        lr: cfg.lr,
+        critic_tau: cfg.critic_tau,
+        std_clip: cfg.std_clip,
+        shift_pad: cfg.shift_pad,
+        seed,
+    }
+}
+
+/// Runs `episodes` evaluation episodes with the mean action; (success rate, mean return).
+pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, mut on_step: impl FnMut(&mut FlowEnv, usize) -> Result<()>) -> Result<(f64, f64, Vec<bool>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let (mut wins, mut ret) = (Vec::new(), 0.0);
+    for j in 0..episodes {
+        let mut obs = env.reset(EVAL_SEED_BASE + j as u64, EVAL_SEED_BASE + j as u64)?;
+        on_step(env, j)?;
+        let mut success = false;
+        loop {
+            let a = agent.act(&obs, 0.0, &mut rng);
+            let out = env.step(&a)?;
+            on_step(env, j)?;
+            ret += out.terms.total;
+            success |= out.success;
+            obs = out.obs;
+            if out.done {
+                break;
+            }
+        }
+        wins.push(success);
+    }
+    let n = episodes.max(1) as f64;
+    Ok((wins.iter().filter(|&&w| w).count() as f64 / n, ret / n, wins))
+}
+
+pub struct TrainOutcome {
+    pub state: RlState,
+    pub evals: Vec<EvalRow>,
+    pub dir: PathBuf,
+}
+
+pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: bool) -> Result<TrainOutcome> {
+    cfg.validate()?;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create run folder {}", dir.display()))?;
+    let run_cfg = RunConfig { seed, rl: cfg.clone() };
+    let cfg_path = dir.join("config.json");
+    let state_path = dir.join("state.json");
+    let mut state = RlState::default();
+    if state_path.exists() {
+        let old: RunConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path).with_context(|| format!("cannot read {}", cfg_path.display()))?)
+            .with_context(|| format!("{}: not a train-rl config", cfg_path.display()))?;
+        if old != run_cfg {
+            bail!("{} holds a run with another config; use a new --out folder (or delete it)", dir.display());
+        }
+        state = serde_json::from_str(&std::fs::read_to_string(&state_path)?).with_context(|| format!("{}: not a train-rl state", state_path.display()))?;
+    } else {
+        write_atomic(&cfg_path, serde_json::to_string_pretty(&run_cfg)?.as_bytes())?;
+    }
+
+    let mut env = make_env(cfg, kind, seed)?;
+    let dev = device(kind, seed)?;
+    let mut agent = Agent::new(agent_config(cfg, &env, seed), &dev);
+    let (obs_dim, pixels) = env.obs_spec();
+    let mut replay = Replay::new(obs_dim, pixels.is_some(), env.action_dim(), cfg.replay_capacity);
+    let mut rows: Vec<EpisodeRow> = read_csv(&dir.join("train.csv"));
+    let mut evals: Vec<EvalRow> = read_csv(&dir.join("eval.csv"));
+    if state.frames > 0 {
+        agent.load(dir).context("the checkpoint to resume from")?;
+        replay.load(&dir.join("replay.npz")).context("the replay buffer to resume from")?;
+        rows.retain(|r| r.frame <= state.frames);
+        if !state.finished {
+            eprintln!("train-rl: resuming {} from frame {} (episode {})", dir.display(), state.frames, state.episodes);
+        }
+        evals.retain(|r| r.frame <= state.frames);
+    }
+    if state.finished {
+        return Ok(TrainOutcome { state, evals, dir: dir.to_path_buf() });
+    }
+
+    let bar = crate::commands::progress(cfg.frames as u64, "train-rl");
+    if json {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    bar.set_position(state.frames as u64);
+    let t0 = Instant::now();
+    let seconds0 = state.seconds;
+    let frames0 = state.frames;
+    let seed_steps = cfg.seed_frames / cfg.action_repeat;
+    let mut next_eval = (state.frames / cfg.eval_every + 1) * cfg.eval_every;
+    let mut next_ckpt = (state.frames / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
+    let mut last_loss = None;
+    while state.frames < cfg.frames {
+        let e = state.episodes;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(e as u64));
+        let mut obs = env.reset(train_seed(cfg, seed, e), 7_000_000 + e as u64)?;
+        let mut episode = Episode::new(&obs);
+        let mut terms = RewardTerms::default();
+        let mut success = false;
+        loop {
+            let step = state.agent_steps;
+            let action = if step < seed_steps.max(cfg.exploration_steps) { agent.random_action(&mut rng) } else { agent.act(&obs, cfg.stddev(step), &mut rng) };
+            let out = env.step(&action)?;
+            episode.push(&action, out.terms.total as f32, &out.obs);
+            terms.add(&out.terms);
+            success |= out.success;
+            obs = out.obs;
+            state.agent_steps += 1;
+            state.frames += out.env_steps;
+            if step >= seed_steps && step % cfg.update_every == 0 && replay.len() >= cfg.batch {
+                let batch = replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng);
+                let m = agent.update(&batch, cfg.stddev(step), &mut rng);
+                if !m.critic_loss.is_finite() || !m.actor_loss.is_finite() {
+                    bail!("train-rl: the loss became NaN at frame {} (critic {}, actor {}); the last good checkpoint in {} is kept", state.frames, m.critic_loss, m.actor_loss, dir.display());
+                }
+                last_loss = Some(m.critic_loss);
+            }
+            if out.done {
+                break;
+            }
+        }
+        replay.add(episode);
+        state.episodes += 1;
+        let elapsed = t0.elapsed().as_secs_f64();
+        let fps = (state.frames - frames0) as f64 / elapsed.max(1e-9);
+        rows.push(EpisodeRow {
+            frame: state.frames,
+            episode: e,
+            episode_return: terms.total,
+            success,
+            reach: terms.reach,
+            subgoal: terms.subgoal,
+            flow: terms.flow,
+            success_reward: terms.success,
+            critic_loss: last_loss,
+            frames_per_s: fps,
+        });
+        let recent = &rows[rows.len().saturating_sub(20)..];
+        let rate = recent.iter().filter(|r| r.success).count() as f64 / recent.len() as f64;
+        bar.set_position(state.frames.min(cfg.frames) as u64);
+        bar.set_message(format!("{fps:.0} f/s R {:.1} succ {:.0}%", terms.total, 100.0 * rate));
+        let last = state.frames >= cfg.frames;
+        if state.frames >= next_eval || last {
+            let (rate, ret, _) = evaluate(&agent, &mut env, cfg.eval_episodes, |_, _| Ok(()))?;
+            evals.push(EvalRow { frame: state.frames, success_rate: rate, mean_return: ret });
+            next_eval = (state.frames / cfg.eval_every + 1) * cfg.eval_every;
+            if !json {
+                let line = format!("frame {:>7}: eval success {:.0}% over {} episodes, mean return {:.2} ({:.0} frames/s)", state.frames, 100.0 * rate, cfg.eval_episodes, ret, fps);
+                if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
+            }
+        }
+        if state.frames >= next_ckpt || last {
+            state.finished = last;
+            state.seconds = seconds0 + t0.elapsed().as_secs_f64();
+            checkpoint(dir, &agent, &replay, &state, &rows, &evals)?;
+            next_ckpt = (state.frames / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
+        }
+    }
+    bar.finish_and_clear();
+    Ok(TrainOutcome { state, evals, dir: dir.to_path_buf() })
+}
+
+fn checkpoint(dir: &Path, agent: &Agent, replay: &Replay, state: &RlState, rows: &[EpisodeRow], evals: &[EvalRow]) -> Result<()> {
+    if !agent.is_finite() {
+        bail!("train-rl: a weight is not finite at frame {}; the last good checkpoint in {} is kept", state.frames, dir.display());
+    }
+    agent.save(dir)?;
+    replay.save(&dir.join("replay.npz"))?;
+    write_csv(&dir.join("train.csv"), rows)?;
+    write_csv(&dir.join("eval.csv"), evals)?;
+    plots(dir, rows, evals)?;
+    // The state goes last: it says the files above are complete.
+    write_atomic(dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())
+}
+
+/// `success.png`: evaluation success rate (blue) and the training
+/// episodes' success over the last 20 (orange) against frames.
+/// `rewards.png`: per-episode sums of the reaching (blue), sub-goal
+/// (orange), flow (green) and success (red) terms, smoothed over 10 episodes.
+fn plots(dir: &Path, rows: &[EpisodeRow], evals: &[EvalRow]) -> Result<()> {
+    let eval: Vec<(f64, f64)> = evals.iter().map(|e| (e.frame as f64, e.success_rate)).collect();
+    let smooth = |f: &dyn Fn(&EpisodeRow) -> f64, w: usize| -> Vec<(f64, f64)> {
+        (0..rows.len()).map(|i| { let s = &rows[i.saturating_sub(w - 1)..=i]; (rows[i].frame as f64, s.iter().map(f).sum::<f64>() / s.len() as f64) }).collect()
+    };
+    line_plot_png(&dir.join("success.png"), &[eval, smooth(&|r| r.success as u8 as f64, 20)], false)?;
+    line_plot_png(&dir.join("rewards.png"), &[smooth(&|r| r.reach, 10), smooth(&|r| r.subgoal, 10), smooth(&|r| r.flow, 10), smooth(&|r| r.success_reward, 10)], false)
+}
+
+fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+    let mut text = String::new();
+    for (i, r) in rows.iter().enumerate() {
+        let v = serde_json::to_value(r)?;
+        let obj = v.as_object().context("a row is a struct")?;
+        if i == 0 {
+            text.push_str(&obj.keys().cloned().collect::<Vec<_>>().join(","));
+            text.push('\n');
+        }
+        text.push_str(&obj.values().map(|v| v.to_string()).collect::<Vec<_>>().join(","));
+        text.push('\n');
+    }
+    write_atomic(path, text.as_bytes())
+}
+
+fn read_csv<T: for<'de> Deserialize<'de>>(path: &Path) -> Vec<T> {
+    let Ok(text) = std::fs::read_to_string(path) else { return vec![] };
+    let mut lines = text.lines();
+    let Some(header) = lines.next() else { return vec![] };
+    let keys: Vec<&str> = header.split(',').collect();
+    lines
+        .filter_map(|l| {
+            let obj: serde_json::Map<String, serde_json::Value> = keys.iter().zip(l.split(',')).map(|(k, v)| (k.to_string(), serde_json::from_str(v).unwrap_or(serde_json::Value::Null))).collect();
+            serde_json::from_value(serde_json::Value::Object(obj)).ok()
+        })
+        .collect()
+}

@@ -1,0 +1,271 @@
+//! `train-rl`, `eval` and `pipeline` on real MuJoCo with tiny configs:
+//! the phase reward on an expert rollout, a whole pipeline, resuming after
+//! a kill, same seed same result, and clear errors for bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use genflow::config::Config;
+use genflow::rl::{ActionSpace, FlowEnv, ObsKind, RewardKind};
+use genflow::robots::RobotKind;
+use genflow::tasks::ExpertNoise;
+
+fn genflow(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().unwrap()
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = genflow(args);
+    assert!(out.status.success(), "genflow {args:?}:\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("genflow-rl-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The quickstart config shrunk to seconds: 64 px, an 8 x 8 grid, 4 flow
+/// frames, a tiny flow model and a tiny DrQ-v2 on the sphere.
+fn tiny() -> Config {
+    let mut c = Config::quickstart();
+    c.collect.episodes_per_task = 4;
+    c.collect.robots = vec![RobotKind::Sphere];
+    c.collect.size = 64;
+    c.collect.t = 4;
+    c.collect.grid_h = 8;
+    c.collect.grid_w = 8;
+    let f = &mut c.flow;
+    f.model.autoencoder.levels = 2;
+    f.model.unet.channels = 16;
+    f.model.conditioning.dim = 16;
+    f.model.conditioning.keypoint_stride = 2;
+    f.model.ddim_steps = 2;
+    f.holdout_every = 4;
+    f.val_every = 2;
+    f.checkpoint_every = 2;
+    for s in [&mut f.vae, &mut f.decoder, &mut f.spatial, &mut f.motion, &mut f.joint] {
+        s.steps = 2;
+        s.batch = 2;
+    }
+    let r = &mut c.rl;
+    r.robot = RobotKind::Sphere;
+    r.frames = 160;
+    r.action_repeat = 2;
+    r.episode_steps = 40;
+    r.flow_horizon = 40;
+    r.seed_frames = 60;
+    r.exploration_steps = 10;
+    r.batch = 16;
+    r.hidden_dim = 32;
+    r.feature_dim = 16;
+    r.eval_every = 80;
+    r.eval_episodes = 1;
+    r.checkpoint_every = 40;
+    r.train_starts = 2;
+    r.ddim_steps = 2;
+    r.replay_capacity = 10_000;
+    c.pipeline.eval_episodes = 2;
+    c
+}
+
+/// YAML is a superset of JSON, so a config is written as JSON.
+fn write_config(dir: &Path, c: &Config) -> PathBuf {
+    let p = dir.join("config.yaml");
+    std::fs::write(&p, serde_json::to_string_pretty(c).unwrap()).unwrap();
+    p
+}
+
+/// A tiny trained flow model, made once for the tests that need one.
+fn flow_model() -> &'static Path {
+    static MODEL: OnceLock<PathBuf> = OnceLock::new();
+    MODEL.get_or_init(|| {
+        let dir = temp("flow");
+        let cfg = write_config(&dir, &tiny());
+        let (c, d, run) = (cfg.to_str().unwrap(), dir.join("data"), dir.join("flow"));
+        ok(&["collect", "--config", c, "--out", d.to_str().unwrap()]);
+        ok(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", run.to_str().unwrap(), "--stage", "joint"]);
+        run
+    })
+}
+
+#[test]
+fn the_phase_reward_follows_an_expert_through_its_phases() {
+    // task-dense needs no flow model; the expert's actions drive the RL env.
+    let mut c = tiny().rl;
+    c.robot = RobotKind::Ur5;
+    c.reward = RewardKind::TaskDense;
+    c.obs = ObsKind::State;
+    c.action_space = ActionSpace::Full;
+    c.action_repeat = 1;
+    c.episode_steps = 100;
+    let mut env = FlowEnv::new(&c, None).unwrap();
+    env.reset(3, 0).unwrap();
+    let mut expert = env.env.expert(ExpertNoise::default(), 3);
+    let (mut reach, mut grasp, mut success, mut first_success_step) = (Vec::new(), 0, 0, None);
+    for step in 0..100 {
+        let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
+        let out = env.step(&a).unwrap();
+        let t = out.terms;
+        assert!((t.total - (t.reach + t.subgoal + t.flow + t.success)).abs() < 1e-12);
+        assert_eq!(t.flow, 0.0, "task-dense has no flow term");
+        if t.reach > 0.0 {
+            reach.push(t.reach);
+        }
+        if t.subgoal > 0.0 {
+            assert_eq!(t.subgoal, 0.25, "alpha while the mug is grasped");
+            grasp += 1;
+        }
+        if out.success {
+            assert_eq!(t.total, 1.0);
+            success += 1;
+            first_success_step.get_or_insert(step);
+        }
+        if out.done {
+            break;
+        }
+    }
+    assert!(grasp >= 5, "the expert holds the mug for {grasp} steps");
+    assert!(success >= 1, "the expert succeeds and the success reward is paid");
+    // Approaching, the reaching term grows toward alpha.
+    assert!(reach.iter().all(|&r| r > 0.0 && r <= 0.25));
+    assert!(reach[reach.len() / 2] > reach[0], "reaching reward rises as the gripper nears the mug");
+    // Sparse pays nothing before success.
+    c.reward = RewardKind::Sparse;
+    let mut env = FlowEnv::new(&c, None).unwrap();
+    env.reset(3, 0).unwrap();
+    let mut expert = env.env.expert(ExpertNoise::default(), 3);
+    for step in 0..first_success_step.unwrap() {
+        let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
+        assert_eq!(env.step(&a).unwrap().terms.total, 0.0, "sparse reward at step {step}");
+    }
+}
+
+#[test]
+fn pipeline_runs_end_to_end_and_writes_a_report() {
+    let dir = temp("pipeline");
+    let cfg = write_config(&dir, &tiny());
+    let out = dir.join("run");
+    let stdout = ok(&["pipeline", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(stdout.contains("pipeline done"), "{stdout}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("Success rate:") && report.contains("over 2 evaluation episodes"), "{report}");
+    for f in ["dataset/manifest.json", "flow-model/denoiser.safetensors", "rl/actor.safetensors", "rl/replay.npz", "rl/success.png", "rl/rewards.png", "rl/eval.gif", "rl/train.csv", "rl/eval.csv"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // Every reward term of the genflow reward is logged per episode.
+    let csv = std::fs::read_to_string(out.join("rl/train.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    for k in ["episode_return", "reach", "subgoal", "flow", "success_reward", "frame"] {
+        assert!(header.split(',').any(|h| h == k), "{k} not in {header}");
+    }
+    assert!(csv.lines().count() >= 4);
+}
+
+fn train_args<'a>(cfg: &'a str, flow: &'a str, out: &'a str) -> Vec<&'a str> {
+    vec!["train-rl", "--config", cfg, "--flow-checkpoint", flow, "--out", out]
+}
+
+/// train.csv without the throughput column (the only thing that may differ).
+fn rows_without_speed(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let skip = header.iter().position(|&h| h == "frames_per_s").unwrap();
+    text.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| *i != skip).map(|(_, v)| v).collect::<Vec<_>>().join(",")).collect()
+}
+
+#[test]
+fn train_rl_is_deterministic_and_resumes_after_a_kill() {
+    let flow = flow_model().to_str().unwrap().to_string();
+    let dir = temp("resume");
+    let mut c = tiny();
+    c.rl.frames = 400;
+    let cfg = write_config(&dir, &c);
+    let cfg = cfg.to_str().unwrap();
+    // Two runs from scratch with the same seed give the same episodes.
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    ok(&train_args(cfg, &flow, a.to_str().unwrap()));
+    ok(&train_args(cfg, &flow, b.to_str().unwrap()));
+    assert_eq!(rows_without_speed(&a.join("train.csv")), rows_without_speed(&b.join("train.csv")));
+    // A run killed after its first checkpoint goes on from there.
+    let k = dir.join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_genflow")).args(train_args(cfg, &flow, k.to_str().unwrap())).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while !k.join("state.json").exists() && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(k.join("state.json")).unwrap()).unwrap();
+    let frames = state["frames"].as_u64().unwrap();
+    if state["finished"].as_bool() == Some(true) {
+        eprintln!("the run finished before it could be killed; resuming is checked on a finished run only");
+    }
+    let out = genflow(&train_args(cfg, &flow, k.to_str().unwrap()));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    if state["finished"].as_bool() != Some(true) {
+        assert!(stderr.contains(&format!("resuming {} from frame {frames}", k.display())), "{stderr}");
+    }
+    let done: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(k.join("state.json")).unwrap()).unwrap();
+    assert!(done["frames"].as_u64().unwrap() >= 400 && done["finished"].as_bool() == Some(true));
+    // Episodes are numbered on without gaps or repeats.
+    let csv = std::fs::read_to_string(k.join("train.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let e = header.iter().position(|&h| h == "episode").unwrap();
+    let episodes: Vec<usize> = csv.lines().skip(1).map(|l| l.split(',').nth(e).unwrap().parse().unwrap()).collect();
+    assert_eq!(episodes, (0..episodes.len()).collect::<Vec<_>>());
+    // The policy evaluates, with noise on the generated flow too.
+    let ev = ok(&["eval", "--checkpoint", k.to_str().unwrap(), "--episodes", "1", "--noise", "gauss=2,drift=1", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(ev.trim()).unwrap();
+    assert_eq!(v["rows"][0]["gauss"].as_f64(), Some(2.0));
+    assert!(k.join("eval.gif").is_file());
+    // The same folder with another config is refused, and nothing in it changes.
+    let before = std::fs::read(k.join("actor.safetensors")).unwrap();
+    let out = genflow(&["train-rl", "--config", cfg, "--flow-checkpoint", &flow, "--out", k.to_str().unwrap(), "--frames", "999"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("another config"));
+    assert_eq!(before, std::fs::read(k.join("actor.safetensors")).unwrap());
+}
+
+#[test]
+fn sparse_reward_on_state_observations_needs_no_flow_model() {
+    let dir = temp("sparse");
+    let cfg = write_config(&dir, &tiny());
+    let out = dir.join("run");
+    let s = ok(&["train-rl", "--config", cfg.to_str().unwrap(), "--reward", "sparse", "--obs", "state", "--out", out.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_str(s.trim()).unwrap();
+    assert_eq!(v["reward"], "sparse");
+    assert!(v["frames"].as_u64().unwrap() >= 160);
+}
+
+#[test]
+fn bad_rl_input_gets_clear_errors() {
+    let dir = temp("bad");
+    let cfg = write_config(&dir, &tiny());
+    let c = cfg.to_str().unwrap();
+    let o = dir.join("x");
+    let nothing = dir.join("nothing");
+    let cases: [(&[&str], &str); 4] = [
+        (&["train-rl", "--config", c, "--keypoints", "50", "--out", o.to_str().unwrap()], "--keypoints"),
+        (&["train-rl", "--config", c, "--out", o.to_str().unwrap()], "rl.flow_checkpoint"),
+        (&["eval", "--checkpoint", o.to_str().unwrap(), "--noise", "gauss=x"], "--noise"),
+        (&["eval", "--checkpoint", nothing.to_str().unwrap()], "not a train-rl run"),
+    ];
+    for (args, needle) in cases {
+        let out = genflow(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    // A config value out of range names its key.
+    let mut t = tiny();
+    t.rl.discount = 1.5;
+    let bad = dir.join("bad.yaml");
+    std::fs::write(&bad, serde_json::to_string(&t).unwrap()).unwrap();
+    let out = genflow(&["train-rl", "--config", bad.to_str().unwrap(), "--out", o.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("rl.discount"));
+}
