@@ -381,6 +381,61 @@ fn success_turns_on_exactly_at_the_criterion() {
 
 /// A Meta-World rollout; its numbers are repr strings, read with Rust's
 /// correctly rounded parser so every bit survives.
+#[test]
+fn random_actions_do_not_succeed_and_episodes_last_500_steps() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    for task in TASKS {
+        let mut env = env(task);
+        env.reset(21).unwrap();
+        let mut steps = 0;
+        loop {
+            let a: Vec<f64> = (0..4).map(|_| rng.random_range(-1.0..=1.0)).collect();
+            steps += 1;
+            let info = env.step(&a).unwrap();
+            assert!(!info.phase.success, "{task}: random actions succeeded at step {steps}");
+            if info.done {
+                break;
+            }
+        }
+        assert_eq!(steps, 500, "{task}: an episode ends at max_path_length");
+    }
+}
+
+/// The phase signals along an expert episode: the gripper comes to the
+/// object (d_grip small) and the sub-goal (grasp or contact) holds before
+/// the task is complete.
+#[test]
+fn expert_episodes_reach_the_subgoal_before_success() {
+    for task in TASKS {
+        let mut env = env(task);
+        let start = env.reset(2).unwrap();
+        let mut expert = env.expert(ExpertNoise::NONE, 2);
+        let (mut first_subgoal, mut min_d) = (None, start.d_grip);
+        let mut t = 0;
+        let done = loop {
+            let a = env.expert_action(expert.as_mut());
+            t += 1;
+            let info = env.step(&a).unwrap();
+            min_d = min_d.min(info.phase.d_grip);
+            if info.phase.subgoal && first_subgoal.is_none() {
+                first_subgoal = Some(t);
+                // Grasps and the mug and lever contacts happen at the point
+                // d_grip measures; the door may be pushed anywhere on its panel.
+                if task != "door-close" {
+                    assert!(info.phase.d_grip < 0.12, "{task}: sub-goal with the gripper {} m away", info.phase.d_grip);
+                }
+            }
+            if info.done {
+                break info.phase.success;
+            }
+        };
+        assert!(done, "{task}: the expert succeeds without noise");
+        let s = first_subgoal.unwrap_or_else(|| panic!("{task}: no sub-goal in the episode"));
+        assert!(s < t, "{task}: sub-goal at {s}, success at {t}");
+        assert!(min_d < start.d_grip * 0.5 && start.d_grip > 0.1, "{task}: d_grip {} at reset, at least {min_d}", start.d_grip);
+    }
+}
+
 #[derive(serde::Deserialize)]
 struct Reference {
     positions: std::collections::BTreeMap<String, Vec<String>>,

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
 use std::path::PathBuf;
 
-use super::{add, dist, dist_xy, f32s, hand_pos, limits, scipy_quat, state, tcp, uniform, Controller, MAX_PATH_LENGTH};
+use super::{add, dist, dist_xy, f32s, hand_pos, limits, scipy_quat, state, uniform, Controller, MAX_PATH_LENGTH};
 use crate::robots::{Robot, RobotKind, SawyerLimits};
 use crate::sim::{SimError, World};
 use crate::tasks::{metaworld_asset, Domain, Expert, ExpertNoise, Init, Phase, StateObs, Task, TaskSpec};
@@ -31,6 +31,8 @@ pub const LEVER_HIGH: [f64; 3] = [0.1, 0.8, 0.0];
 const LEVER_RADIUS: f64 = 0.2;
 pub const GOAL_OFFSET: [f64; 3] = [0.12, 0.0, 0.25 + LEVER_RADIUS];
 pub const HAND_LOW: [f64; 3] = [-0.5, 0.40, -0.15];
+/// Meta-World's reward offset from the hand to the part of it that lifts the lever.
+const SHOULDER: [f64; 3] = [0.0, 0.055, 0.07];
 /// Success: the lever angle within this of pi/2.
 pub const SUCCESS_ANGLE: f64 = PI / 24.0;
 
@@ -115,8 +117,11 @@ impl Task for LeverPull {
     }
 
     fn phase(&self, world: &World, robot: &dyn Robot) -> Phase {
+        // The lever is lifted with the hand's "shoulder", not the fingers:
+        // d_grip is measured from the point Meta-World's reward uses for it.
+        let shoulder = add(hand_pos(world, robot), SHOULDER);
         Phase {
-            d_grip: dist(tcp(world, robot), world.site_pos(self.lever_start)),
+            d_grip: dist(shoulder, world.site_pos(self.lever_start)),
             subgoal: robot.touched_bodies(world).contains(&self.link),
             success: Self::success_at(self.angle(world)),
         }
