@@ -4,7 +4,7 @@
 
 use genflow::env::Env;
 use genflow::robots::RobotKind;
-use genflow::tasks::{opening, Init};
+use genflow::tasks::{opening, pouring, ExpertNoise, Init};
 use genflow::sim::World;
 
 fn init(pairs: &[(&str, [f64; 3])]) -> Init {
@@ -56,4 +56,96 @@ fn drawer_gauge_needs_the_opening_objects() {
     let world = World::from_file(genflow::tasks::asset("scenes/pick_n_place_sphere.xml")).unwrap();
     let err = opening::DrawerGauge::new(&world).err().expect("pick-n-place has no cabinet");
     assert!(err.to_string().contains("cabinet"), "{err}");
+}
+
+/// Puts water ball `i` at `p` (at rest).
+fn place_ball(env: &mut Env, i: usize, p: [f64; 3]) {
+    let w = env.world_mut();
+    let a = w.joint_qpos_addr(w.joint_id(&format!("water{i}_free")).unwrap());
+    let q = w.data_mut().qpos_mut();
+    q[a..a + 3].copy_from_slice(&p);
+    q[a + 3..a + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+    w.forward();
+}
+
+/// Sets the mug's pose: centre and a turn about world x (radians).
+fn place_mug(env: &mut Env, c: [f64; 3], roll: f64) {
+    let w = env.world_mut();
+    let a = w.joint_qpos_addr(w.joint_id("mug_free").unwrap());
+    let q = w.data_mut().qpos_mut();
+    q[a..a + 3].copy_from_slice(&c);
+    q[a + 3..a + 7].copy_from_slice(&[(roll / 2.0).cos(), (roll / 2.0).sin(), 0.0, 0.0]);
+    w.forward();
+}
+
+#[test]
+fn water_is_counted_in_the_bowl_on_a_hand_placed_state() {
+    let mut env = Env::new("pouring", RobotKind::Sphere).unwrap();
+    let bowl = [0.55, 0.25, 0.0];
+    env.reset_to(&init(&[("mug", [0.5, -0.05, 0.045]), ("bowl", bowl)])).unwrap();
+    let gauge = pouring::WaterGauge::new(env.world()).unwrap();
+    assert_eq!(gauge.count(env.world()), 0, "all the water starts in the mug");
+    assert!(gauge.tilt(env.world()) < 1e-9);
+    // Five balls on the bowl's floor, spread inside its radius.
+    let inside = [[0.0, 0.0], [0.05, 0.0], [-0.05, 0.03], [0.0, -0.07], [0.06, 0.05]];
+    for (i, o) in inside.iter().enumerate() {
+        place_ball(&mut env, i, [bowl[0] + o[0], bowl[1] + o[1], 0.016]);
+    }
+    // Outside: on the table beside the bowl, on the rim's far side, above the rim.
+    place_ball(&mut env, 5, [bowl[0] + 0.15, bowl[1], 0.007]);
+    place_ball(&mut env, 6, [bowl[0], bowl[1] + 0.105, 0.007]);
+    place_ball(&mut env, 7, [bowl[0], bowl[1], 0.09]);
+    assert_eq!(gauge.count(env.world()), 5);
+    assert!((gauge.fraction(env.world()) - 5.0 / 12.0).abs() < 1e-12);
+    // Balls still inside the mug do not count, even with the mug in the bowl.
+    place_mug(&mut env, [bowl[0] + 0.04, bowl[1] - 0.03, 0.06], 0.0);
+    place_ball(&mut env, 8, [bowl[0] + 0.04, bowl[1] - 0.03, 0.035]);
+    assert!(gauge.in_mug(env.world(), env.world().body_pos(env.world().body_id("water8").unwrap())));
+    assert_eq!(gauge.count(env.world()), 5, "a ball inside the mug is not in the bowl");
+}
+
+#[test]
+fn pouring_success_needs_the_mug_over_the_bowl_tilted_and_half_the_water_in() {
+    let mut env = Env::new("pouring", RobotKind::Ur5).unwrap();
+    let bowl = [0.55, 0.25, 0.0];
+    env.reset_to(&init(&[("mug", [0.5, -0.05, 0.045]), ("bowl", bowl)])).unwrap();
+    let gauge = pouring::WaterGauge::new(env.world()).unwrap();
+    for i in 0..6 {
+        place_ball(&mut env, i, [bowl[0] - 0.05 + 0.02 * i as f64, bowl[1], 0.016]);
+    }
+    // Tilted 70 degrees toward the bowl, 0.02 m off its centre in x.
+    let roll = -70f64.to_radians();
+    place_mug(&mut env, [bowl[0] + 0.02, bowl[1] - 0.12, 0.15], roll);
+    assert!((gauge.tilt(env.world()) - 70f64.to_radians()).abs() < 1e-9, "tilt {}", gauge.tilt(env.world()));
+    assert!(env.phase().success, "6 of 12 balls in, mug over the bowl and tilted");
+    place_mug(&mut env, [bowl[0] + 0.08, bowl[1] - 0.12, 0.15], roll);
+    assert!(!env.phase().success, "0.08 m off in x is not over the bowl");
+    place_mug(&mut env, [bowl[0] + 0.02, bowl[1] - 0.12, 0.15], -50f64.to_radians());
+    assert!(!env.phase().success, "50 degrees is not tilted enough");
+    place_mug(&mut env, [bowl[0] + 0.02, bowl[1] - 0.12, 0.15], roll);
+    place_ball(&mut env, 5, [bowl[0] + 0.2, bowl[1], 0.007]);
+    assert!(!env.phase().success, "5 of 12 is under half the water");
+}
+
+#[test]
+fn the_pouring_expert_pours_at_least_half_the_water_on_both_robots() {
+    for robot in [RobotKind::Sphere, RobotKind::Ur5] {
+        let mut env = Env::new("pouring", robot).unwrap();
+        let gauge = pouring::WaterGauge::new(env.world()).unwrap();
+        for seed in 0..3 {
+            env.reset(seed).unwrap();
+            let mut expert = env.expert(ExpertNoise::COLLECT, seed);
+            let info = loop {
+                let a = env.expert_action(expert.as_mut());
+                let info = env.step(&a).unwrap();
+                if info.done {
+                    break info;
+                }
+            };
+            let f = gauge.fraction(env.world());
+            eprintln!("pouring on {robot}, seed {seed}: {} steps, {:.0}% of the water in the bowl", env.steps(), 100.0 * f);
+            assert!(info.phase.success, "{robot} seed {seed}: no success in {} steps", env.steps());
+            assert!(f >= pouring::SUCCESS_FRACTION);
+        }
+    }
 }

@@ -6,6 +6,7 @@ mod expert;
 mod metaworld;
 pub mod opening;
 mod pick_n_place;
+pub mod pouring;
 
 pub use expert::{Expert, ExpertNoise, Waypoint};
 
@@ -50,7 +51,7 @@ pub struct TaskSpec {
 
 /// All tasks genflow has, in a stable order.
 pub fn registry() -> &'static [TaskSpec] {
-    static TASKS: [TaskSpec; 7] = [
+    static TASKS: [TaskSpec; 8] = [
         pick_n_place::SPEC, opening::SPEC,
         // Meta-World v3 (src/tasks/metaworld)
         metaworld::ASSEMBLY,
@@ -58,6 +59,7 @@ pub fn registry() -> &'static [TaskSpec] {
         metaworld::DOOR_CLOSE,
         metaworld::LEVER_PULL,
         metaworld::STICK_PULL,
+        pouring::SPEC,
     ];
     &TASKS
 }
