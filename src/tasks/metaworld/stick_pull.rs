@@ -9,6 +9,9 @@
 //! Success: the handle's insertion site within 0.12 of the target, with the
 //! stick inserted (its end past the handle in x, within 0.04 in y and 0.06
 //! in z).
+//! Init names: `stick` and `goal`. Seeded draws put both at z = 0.02 as
+//! Meta-World does (it draws a z and drops it); an explicit init is taken
+//! as given.
 
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
