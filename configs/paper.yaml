@@ -70,7 +70,7 @@ rl:
   frames: 1000000
   action_repeat: 3         # Table 1
   episode_steps: 100
-  flow_horizon: 100        # the paper's flow spans 100 steps
+  flow_horizon: 0          # 0: the mean expert episode length of the flow model's dataset
   lookahead: 2
   keypoints: 128
   flow_checkpoint: null
@@ -80,7 +80,7 @@ rl:
   tracker_checkpoint: null
   image_size: 480
   pixels_size: 84
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0}
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 1.0}
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99           # Table 1 from here on
   nstep: 3

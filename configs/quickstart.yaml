@@ -48,11 +48,11 @@ flow:
       keypoint_stride: 4     # every 4th grid row/column as keypoint tokens (1: all 1024)
     ddim_steps: 25
     guidance: 3.0
-  vae: {steps: 2000, lr: 2.0e-3, batch: 32}
+  vae: {steps: 600, lr: 2.0e-3, batch: 32}
   decoder: {steps: 200, lr: 5.0e-4, batch: 32}
   spatial: {steps: 800, lr: 5.0e-4, batch: 16}
   motion: {steps: 600, lr: 3.0e-4, batch: 4}
-  joint: {steps: 600, lr: 3.0e-4, batch: 4}
+  joint: {steps: 500, lr: 3.0e-4, batch: 4}
   weight_decay: 1.0e-2
   beta1: 0.9
   beta2: 0.999
@@ -67,10 +67,10 @@ rl:
   reward: genflow          # genflow | sparse | task-dense
   obs: flow                # flow | keypoints | pixels | state
   action_space: position   # position (xyz + gripper, rotation held) | full (the robot's whole action)
-  frames: 60000            # environment steps of training
+  frames: 80000            # environment steps of training
   action_repeat: 3         # Table 1
   episode_steps: 100       # the paper: episodes of at most 100 steps
-  flow_horizon: 60         # environment steps the generated flow spans (the UR5 expert takes ~51)
+  flow_horizon: 0          # env steps the generated flow spans (0: the mean expert episode of the flow model's dataset)
   lookahead: 2             # the policy sees the generated flow k agent steps ahead
   keypoints: 128
   flow_checkpoint: null    # a train-flow run (pipeline: the run it just trained)
@@ -80,20 +80,20 @@ rl:
   tracker_checkpoint: null
   image_size: 128          # frames for the flow model and the tracker
   pixels_size: 84
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0}
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 1.0}   # c: R_delta reaches 0 at half an image width
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99
   nstep: 3
   batch: 256
-  lr: 1.0e-4
+  lr: 3.0e-4               # Table 1: 1e-4 (for networks 4x wider)
   critic_tau: 0.01
   seed_frames: 4000
   exploration_steps: 2000
   std_from: 1.0
   std_to: 0.1
-  std_steps: 15000
+  std_steps: 20000
   std_clip: 0.3
-  update_every: 2
+  update_every: 1          # Table 1: 2; one update per step learns more from each of the few frames a CPU run has
   replay_capacity: 1000000
   feature_dim: 50
   hidden_dim: 256

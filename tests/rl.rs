@@ -56,7 +56,6 @@ fn tiny() -> Config {
     r.frames = 160;
     r.action_repeat = 2;
     r.episode_steps = 40;
-    r.flow_horizon = 40;
     r.seed_frames = 60;
     r.exploration_steps = 10;
     r.batch = 16;

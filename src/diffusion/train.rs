@@ -18,7 +18,7 @@
 use anyhow::{bail, Context, Result};
 use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
-use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::store::ModuleSnapshot;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -28,6 +28,7 @@ use std::time::Instant;
 
 use super::{normalise_flow, Autoencoder, Condition, Denoiser, FlowModelConfig, Scheduler};
 use crate::data::{Dataset, FlowSample};
+use crate::nn::{load_module as load, save_module as save};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -162,21 +163,7 @@ impl Run {
     }
 }
 
-fn load<M: ModuleSnapshot>(m: &mut M, path: &Path) -> Result<()> {
-    if !path.is_file() {
-        bail!("checkpoint {} does not exist", path.display());
-    }
-    let mut store = SafetensorsStore::from_file(path);
-    m.load_from(&mut store).map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", path.display()))?;
-    Ok(())
-}
 
-fn save<M: ModuleSnapshot>(m: &M, path: &Path) -> Result<()> {
-    let tmp = path.with_extension("safetensors.tmp");
-    let mut store = SafetensorsStore::from_file(&tmp);
-    m.save_into(&mut store).map_err(|e| anyhow::anyhow!("cannot write {}: {e:?}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot move {} into place", tmp.display()))
-}
 
 /// In-memory training data: normalised flow frames and conditions.
 struct Data {

@@ -1,14 +1,17 @@
 //! Shared neural-network code: the compute device, LoRA-wrapped linear
 //! layers, multi-head attention with an optional context (cross-attention),
-//! and sinusoidal embeddings. Stages build their models from these.
+//! sinusoidal embeddings, and SafeTensors checkpoints. Stages build their
+//! models from these.
 
 mod attention;
+mod checkpoint;
 mod device;
 mod embedding;
 mod lora;
 mod resblock;
 
 pub use attention::{Attention, AttentionConfig};
+pub use checkpoint::{load_module, save_module};
 pub use device::{device, ComputeDevice};
 pub use embedding::{sincos_2d, sinusoidal, sinusoidal_tensor};
 pub use lora::{LoraLinear, LoraLinearConfig};

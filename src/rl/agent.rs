@@ -4,10 +4,10 @@
 //! the encoder trained by the critic loss only, and random-shift
 //! augmentation of pixel observations.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::store::ModuleSnapshot;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -17,6 +17,7 @@ use std::path::Path;
 
 use super::networks::{Actor, Critic, Encoder};
 use super::replay::{Batch, Obs};
+use crate::nn::{load_module as load, save_module as save};
 
 /// Sizes and rates of the learner.
 #[derive(Clone, Debug, PartialEq)]
@@ -209,21 +210,7 @@ fn scalar(t: Tensor<1>) -> f64 {
     t.into_scalar::<f32>() as f64
 }
 
-fn save<M: ModuleSnapshot>(m: &M, path: &Path) -> Result<()> {
-    let tmp = path.with_extension("safetensors.tmp");
-    let mut store = SafetensorsStore::from_file(&tmp);
-    m.save_into(&mut store).map_err(|e| anyhow::anyhow!("cannot write {}: {e:?}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot move {} into place", path.display()))
-}
 
-fn load<M: ModuleSnapshot>(m: &mut M, path: &Path) -> Result<()> {
-    if !path.exists() {
-        anyhow::bail!("{}: no such checkpoint file", path.display());
-    }
-    let mut store = SafetensorsStore::from_file(path);
-    m.load_from(&mut store).map_err(|e| anyhow::anyhow!("cannot load {}: {e:?}", path.display()))?;
-    Ok(())
-}
 
 /// DrQ-v2's augmentation: pad each image by `pad` pixels (edge
 /// replicated), then crop it back at a random integer offset.

@@ -41,7 +41,7 @@ pub enum ObsKind {
     Keypoints,
     /// Rendered frames through DrQ-v2's conv encoder.
     Pixels,
-    /// The task's own state vector where it has one (Meta-World's 39-D), else the robot state and object poses.
+    /// The task's own state vector where it has one (Meta-World's 39-D), else the robot state and object poses; with the episode's progress.
     State,
 }
 
@@ -108,6 +108,8 @@ pub struct RlConfig {
     pub episode_steps: usize,
     /// Environment steps the generated flow spans: episode step s maps to
     /// flow frame s * (T - 1) / flow_horizon (clamped to the last frame).
+    /// 0: the mean length of the flow model's training episodes of this
+    /// task and robot (the expert's pace).
     pub flow_horizon: usize,
     /// The policy sees the generated flow this many agent steps ahead.
     pub lookahead: usize,
@@ -163,7 +165,6 @@ impl RlConfig {
             ("rl.frames", self.frames),
             ("rl.action_repeat", self.action_repeat),
             ("rl.episode_steps", self.episode_steps),
-            ("rl.flow_horizon", self.flow_horizon),
             ("rl.keypoints", self.keypoints),
             ("rl.nstep", self.nstep),
             ("rl.batch", self.batch),

@@ -99,6 +99,9 @@ impl FlowEnv {
         };
         let mut cfg = cfg.clone();
         cfg.image_size = size;
+        if cfg.flow_horizon == 0 {
+            cfg.flow_horizon = env.max_steps();
+        }
         Ok(Self {
             env,
             cfg,
@@ -129,7 +132,10 @@ impl FlowEnv {
             ObsKind::Flow => (robot + 14, None),
             ObsKind::Keypoints => (robot + 3 * self.cfg.keypoints + 1, None),
             ObsKind::Pixels => (3 * self.cfg.pixels_size * self.cfg.pixels_size, Some((3, self.cfg.pixels_size))),
-            ObsKind::State => (robot + 7 * self.env.task().object_bodies().len() + 1, None),
+            ObsKind::State => match self.env.state_obs() {
+                Some(v) => (v.len() + 1, None),
+                None => (robot + 7 * self.env.task().object_bodies().len() + 1, None),
+            },
         }
     }
 
@@ -312,8 +318,14 @@ impl FlowEnv {
             }
             ObsKind::State => {
                 let mut o = robot;
-                for pose in self.env.task().object_poses(self.env.world()) {
-                    o.extend(pose.map(|v| v as f32));
+                match self.env.state_obs() {
+                    // Meta-World's own 39-D observation.
+                    Some(v) => o = v.into_iter().map(|x| x as f32).collect(),
+                    None => {
+                        for pose in self.env.task().object_poses(self.env.world()) {
+                            o.extend(pose.map(|v| v as f32));
+                        }
+                    }
                 }
                 o.push(progress);
                 Obs::Vector(o)

@@ -11,11 +11,13 @@
 //! translation is in image widths, and the rotation (the mean 2-D cross
 //! product, pixels squared) is divided by the first frame's mean squared
 //! distance of the points from their centroid, which makes it the sine of
-//! the rotation angle for a rigid turn. C = 0.01 by default: a centroid
-//! 10% of the image width (13 px at 128 px) away from the generated one, or
-//! a rotation off by about 0.1 rad, earns no flow reward, and one 5% away
-//! earns 0.75 of it. The quickstart flow model's held-out translation error
-//! (a few pixels at 128 px) stays well inside that.
+//! the rotation angle for a rigid turn. C is not published; genflow's
+//! default is C = 0.25, so that R_delta falls to 0 only half an image width
+//! from the generated delta-flow: the flow term then shapes the whole carry
+//! (pick-n-place moves the mug 0.3 to 0.5 image widths), also when the
+//! policy runs behind the generated flow's pace. With C = 0.01 (zero at 10%
+//! of the width) a first quickstart run got almost no flow reward, because a
+//! policy that grasps later than the expert is already that far behind.
 
 use serde::Serialize;
 

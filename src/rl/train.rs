@@ -86,7 +86,24 @@ pub fn make_env(cfg: &RlConfig, kind: ComputeDevice, seed: u64) -> Result<FlowEn
         }
         None => None,
     };
-    FlowEnv::new(cfg, generator)
+    let mut cfg = cfg.clone();
+    if cfg.flow_horizon == 0 {
+        cfg.flow_horizon = expert_length(&cfg, generator.as_deref());
+    }
+    FlowEnv::new(&cfg, generator)
+}
+
+/// The mean length of the flow model's training episodes of this task and
+/// robot (what its generated flows span); the task's step limit without them.
+fn expert_length(cfg: &RlConfig, generator: Option<&FlowGenerator>) -> usize {
+    let lengths: Vec<usize> = generator
+        .and_then(|g| crate::data::Manifest::load(Path::new(&g.run.state.dataset)).ok())
+        .map(|m| m.episodes.iter().filter(|e| e.task == cfg.task && e.robot == cfg.robot.name()).map(|e| e.length).collect())
+        .unwrap_or_default();
+    if lengths.is_empty() {
+        return crate::tasks::find(&cfg.task).map(|t| t.max_steps).unwrap_or(cfg.episode_steps);
+    }
+    (lengths.iter().sum::<usize>() as f64 / lengths.len() as f64).round().max(1.0) as usize
 }
 
 pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64) -> AgentConfig {
