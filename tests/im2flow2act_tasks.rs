@@ -4,7 +4,7 @@
 
 use genflow::env::Env;
 use genflow::robots::RobotKind;
-use genflow::tasks::{opening, pouring, ExpertNoise, Init};
+use genflow::tasks::{folding, opening, pouring, ExpertNoise, Init};
 use genflow::sim::World;
 
 fn init(pairs: &[(&str, [f64; 3])]) -> Init {
@@ -148,4 +148,64 @@ fn the_pouring_expert_pours_at_least_half_the_water_on_both_robots() {
             assert!(f >= pouring::SUCCESS_FRACTION);
         }
     }
+}
+
+/// Moves every cloth vertex with `f` (rest position -> new position), by
+/// setting its three slide joints.
+fn shape_cloth(env: &mut Env, f: impl Fn([f64; 3]) -> [f64; 3]) {
+    let w = env.world_mut();
+    for i in 0..folding::GRID * folding::GRID {
+        let b = w.body_id(&format!("cloth_{i}")).unwrap();
+        let rest = w.model().body_pos()[b];
+        let a = w.joint_qpos_addr(w.model().body_jntadr()[b] as usize);
+        let p = f(rest);
+        let q = w.data_mut().qpos_mut();
+        for k in 0..3 {
+            q[a + k] = p[k] - rest[k];
+        }
+    }
+    w.forward();
+}
+
+#[test]
+fn cloth_success_measure_tells_a_hand_folded_cloth_from_a_flat_one() {
+    let mut env = Env::new("folding", RobotKind::Sphere).unwrap();
+    env.reset_to(&init(&[("cloth", [0.38, 0.2, 0.0]), ("cloth_axis", [1.0, 0.0, 0.0])])).unwrap();
+    let gauge = folding::ClothGauge::new(env.world()).unwrap();
+    // Flat: the corners a diagonal apart, the full footprint.
+    let d = gauge.corner_distance(env.world());
+    assert!((d - 0.2 * 2f64.sqrt()).abs() < 1e-6, "flat corner distance {d}");
+    assert!((gauge.footprint(env.world()) - 1.0).abs() < 1e-9);
+    assert!(!gauge.folded(env.world()) && !env.phase().success);
+    // Folded by hand along the diagonal through the other two corners: every
+    // vertex on cloth_0's side is mirrored across it (and lifted a little).
+    let (c0, c48) = ([0.28, 0.1], [0.48, 0.3]);
+    let mid = [(c0[0] + c48[0]) / 2.0, (c0[1] + c48[1]) / 2.0];
+    let fold = |p: [f64; 3]| {
+        // The fold line runs through `mid` along (1, -1): side = (p - mid) . (1, 1).
+        let s = (p[0] - mid[0]) + (p[1] - mid[1]);
+        if s < 0.0 { [p[0] - s, p[1] - s, p[2] + 0.004] } else { p }
+    };
+    shape_cloth(&mut env, fold);
+    let d = gauge.corner_distance(env.world());
+    assert!(d < 1e-9, "folded corners {d} apart");
+    let fp = gauge.footprint(env.world());
+    assert!((fp - 0.5).abs() < 1e-6, "a diagonal fold halves the footprint, got {fp}");
+    assert!(gauge.folded(env.world()));
+    assert!(env.phase().success, "folded, nothing grasped");
+    // The corner on top of the other but the cloth bunched up elsewhere is
+    // not enough on its own: a corner brought over with the footprint kept.
+    shape_cloth(&mut env, |p| p);
+    shape_cloth(&mut env, |p| if (p[0] - 0.28).abs() < 1e-6 && (p[1] - 0.1).abs() < 1e-6 { [0.46, 0.29, 0.01] } else { p });
+    assert!(gauge.corner_distance(env.world()) < 0.04);
+    assert!(gauge.footprint(env.world()) > 0.9, "one vertex moved inside the hull keeps most of it");
+    assert!(!gauge.folded(env.world()));
+}
+
+#[test]
+fn hull_area_of_known_shapes() {
+    let square = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5], [0.2, 0.7]];
+    assert!((folding::hull_area(&square) - 1.0).abs() < 1e-12);
+    assert!((folding::hull_area(&[[0.0, 0.0], [2.0, 0.0], [0.0, 1.0]]) - 1.0).abs() < 1e-12);
+    assert_eq!(folding::hull_area(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]), 0.0);
 }

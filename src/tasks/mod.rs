@@ -7,6 +7,7 @@ mod metaworld;
 pub mod opening;
 mod pick_n_place;
 pub mod pouring;
+pub mod folding;
 
 pub use expert::{Expert, ExpertNoise, Waypoint};
 
@@ -51,7 +52,7 @@ pub struct TaskSpec {
 
 /// All tasks genflow has, in a stable order.
 pub fn registry() -> &'static [TaskSpec] {
-    static TASKS: [TaskSpec; 8] = [
+    static TASKS: [TaskSpec; 9] = [
         pick_n_place::SPEC, opening::SPEC,
         // Meta-World v3 (src/tasks/metaworld)
         metaworld::ASSEMBLY,
@@ -60,6 +61,7 @@ pub fn registry() -> &'static [TaskSpec] {
         metaworld::LEVER_PULL,
         metaworld::STICK_PULL,
         pouring::SPEC,
+        folding::SPEC,
     ];
     &TASKS
 }
