@@ -105,10 +105,15 @@ pub struct Policy {
     pub env: rl::FlowEnv,
 }
 
-pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) -> Result<Policy> {
+/// The config a train-rl run was trained with.
+pub fn read_run_config(dir: &Path) -> Result<RunConfig> {
     let path = dir.join("config.json");
     let text = std::fs::read_to_string(&path).with_context(|| format!("{}: not a train-rl run (no config.json)", dir.display()))?;
-    let mut cfg: RunConfig = serde_json::from_str(&text).with_context(|| format!("{}: not a train-rl config", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a train-rl config", path.display()))
+}
+
+pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) -> Result<Policy> {
+    let mut cfg = read_run_config(dir)?;
     if let Some(n) = noise {
         cfg.rl.noise = n;
     }
@@ -168,8 +173,8 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
     }
     let mut rows = Vec::new();
     let mut gif = None;
+    let base = read_run_config(dir)?.rl.noise;
     for (i, (name, g, d)) in settings.iter().enumerate() {
-        let base = load_policy(dir, kind, None)?.cfg.rl.noise;
         let n = if name == "as trained" { base } else { NoiseConfig { gauss: *g, drift: *d, base_px_480: base.base_px_480 } };
         let mut p = load_policy(dir, kind, Some(n))?;
         let mut frames: Vec<Vec<u8>> = Vec::new();
