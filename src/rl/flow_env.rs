@@ -3,7 +3,7 @@
 //! the phase reward and the policy's observation.
 //!
 //! At every reset the first frame is rendered, the flow model generates
-//! its flow (made once per initial condition and kept), the filters keep
+//! its flow (made once per fixed training start or evaluation start, and kept), the filters keep
 //! up to `keypoints` points, and the tracker starts on their first-frame
 //! pixels. Every environment step the tracker reads where the points are
 //! (the oracle projects them without rendering, since the reward does not
@@ -162,7 +162,11 @@ impl FlowEnv {
         let tracks = (0..g.flow.t).map(|k| positions(&g.flow, &points, k)).collect();
         let queries = points.iter().map(|&p| g.condition.keypoints[p]).collect();
         let f = Rc::new(EpisodeFlow { tracks, queries, first_rgb: g.condition.image });
-        self.cache.insert(seed, f.clone());
+        // Keep flows that come back: the fixed training starts and the evaluation starts
+        // (with fresh starts every episode, a training flow is never needed again).
+        if self.cfg.train_starts > 0 || seed >= super::train::EVAL_SEED_BASE {
+            self.cache.insert(seed, f.clone());
+        }
         Ok(Some(f))
     }
 
