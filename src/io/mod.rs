@@ -7,5 +7,5 @@ mod plot;
 
 pub use atomic::{write_atomic, AtomicFile};
 pub use gif::write_gif;
-pub use plot::line_plot_png;
+pub use plot::{line_plot_png, line_plot_png_fixed};
 pub use npz::{read_npy_f64, write_npy_f64, Npz, NpzReader};

@@ -21,7 +21,7 @@ use super::flow_env::FlowEnv;
 use super::replay::{Episode, Replay};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
-use crate::io::{line_plot_png, write_atomic};
+use crate::io::{line_plot_png, line_plot_png_fixed, write_atomic};
 use crate::nn::{device, ComputeDevice};
 
 /// Reset seeds of evaluation episodes start here (training starts use 0..).
@@ -287,7 +287,7 @@ fn checkpoint(dir: &Path, agent: &Agent, replay: &Replay, state: &RlState, rows:
 }
 
 /// `success.png`: evaluation success rate (blue) and the training
-/// episodes' success over the last 20 (orange) against frames.
+/// episodes' success over the last 20 (orange) against frames, y from 0 to 1.
 /// `rewards.png`: per-episode sums of the reaching (blue), sub-goal
 /// (orange), flow (green) and success (red) terms, smoothed over 10 episodes.
 fn plots(dir: &Path, rows: &[EpisodeRow], evals: &[EvalRow]) -> Result<()> {
@@ -295,7 +295,7 @@ fn plots(dir: &Path, rows: &[EpisodeRow], evals: &[EvalRow]) -> Result<()> {
     let smooth = |f: &dyn Fn(&EpisodeRow) -> f64, w: usize| -> Vec<(f64, f64)> {
         (0..rows.len()).map(|i| { let s = &rows[i.saturating_sub(w - 1)..=i]; (rows[i].frame as f64, s.iter().map(f).sum::<f64>() / s.len() as f64) }).collect()
     };
-    line_plot_png(&dir.join("success.png"), &[eval, smooth(&|r| r.success as u8 as f64, 20)], false)?;
+    line_plot_png_fixed(&dir.join("success.png"), &[eval, smooth(&|r| r.success as u8 as f64, 20)], (0.0, 1.0))?;
     line_plot_png(&dir.join("rewards.png"), &[smooth(&|r| r.reach, 10), smooth(&|r| r.subgoal, 10), smooth(&|r| r.flow, 10), smooth(&|r| r.success_reward, 10)], false)
 }
 
