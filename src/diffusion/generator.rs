@@ -30,8 +30,6 @@ pub struct GeneratedFlow {
     pub condition: Condition,
     /// Grid indices of the kept points (at most `filters.points`).
     pub points: Vec<usize>,
-    /// The first frame as rendered (RGB and depth).
-    pub first_frame: Frame,
 }
 
 impl FlowGenerator {
@@ -90,10 +88,10 @@ impl FlowGenerator {
         let bbox = SegmentationDetector::default().detect(&frame, seg, &bodies, &text).context("the task's object is not in view")?;
         let keypoints = grid_in_box(&bbox, st.h, st.w);
         let on = segment_mask(&keypoints, seg, &bodies, self.filters.segment_rule, self.filters.area_threshold(size));
-        let condition = Condition { text, image: frame.rgb.clone(), size, keypoints };
+        let condition = Condition { text, image: frame.rgb, size, keypoints };
         let flow = self.generate(&condition, seed);
         let points = self.filter(&flow, Some(&on), seed);
-        Ok(GeneratedFlow { flow, condition, points, first_frame: frame })
+        Ok(GeneratedFlow { flow, condition, points })
     }
 
     /// The post-processing of `collect`: moving filter (and the segment

@@ -34,7 +34,6 @@ pub struct EpisodeFlow {
     pub tracks: Vec<Vec<[f64; 2]>>,
     /// First-frame pixels the tracker starts from (the grid keypoints).
     pub queries: Vec<[f32; 2]>,
-    pub first_rgb: Vec<u8>,
 }
 
 impl EpisodeFlow {
@@ -161,7 +160,7 @@ impl FlowEnv {
         }
         let tracks = (0..g.flow.t).map(|k| positions(&g.flow, &points, k)).collect();
         let queries = points.iter().map(|&p| g.condition.keypoints[p]).collect();
-        let f = Rc::new(EpisodeFlow { tracks, queries, first_rgb: g.condition.image });
+        let f = Rc::new(EpisodeFlow { tracks, queries });
         // Keep flows that come back: the fixed training starts and the evaluation starts
         // (with fresh starts every episode, a training flow is never needed again).
         if self.cfg.train_starts > 0 || seed >= super::train::EVAL_SEED_BASE {
