@@ -80,7 +80,9 @@ rl:
   tracker_checkpoint: null
   image_size: 128          # frames for the flow model and the tracker
   pixels_size: 84
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 1.0}   # c: R_delta reaches 0 at half an image width
+  # c: R_delta reaches 0 at half an image width. success: the paper's 1.0 equals the best
+  # shaped step (alpha + beta), so releasing the mug on the plate was barely worth it.
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 2.0}
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99
   nstep: 3
