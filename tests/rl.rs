@@ -119,7 +119,7 @@ fn the_phase_reward_follows_an_expert_through_its_phases() {
             grasp += 1;
         }
         if out.success {
-            assert_eq!(t.total, 1.0);
+            assert_eq!(t.total, c.reward_params.success, "the success reward of the config");
             success += 1;
             first_success_step.get_or_insert(step);
         }
