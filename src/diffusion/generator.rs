@@ -70,14 +70,14 @@ impl FlowGenerator {
         let mut r = env.renderer(self.image_size())?;
         let frame = env.render(&mut r, true)?;
         let seg = env.segment(&mut r)?;
-        self.from_frame(env, frame, &seg, seed)
+        self.from_frame(env, &frame, &seg, seed)
     }
 
     /// Generates the flow of a first frame (rendered at the model's size,
     /// with its segmentation) of `env`'s task; the kept points pass the
     /// moving filter and lie on the task's object (the points on the object
     /// only, should nothing move).
-    pub fn from_frame(&self, env: &Env, frame: Frame, seg: &Segmentation, seed: u64) -> Result<GeneratedFlow> {
+    pub fn from_frame(&self, env: &Env, frame: &Frame, seg: &Segmentation, seed: u64) -> Result<GeneratedFlow> {
         let st = &self.run.state;
         let size = st.image_size;
         if frame.width != size || frame.height != size {
@@ -85,10 +85,10 @@ impl FlowGenerator {
         }
         let bodies = env.task().object_bodies().to_vec();
         let text = env.spec().description.to_string();
-        let bbox = SegmentationDetector::default().detect(&frame, seg, &bodies, &text).context("the task's object is not in view")?;
+        let bbox = SegmentationDetector::default().detect(frame, seg, &bodies, &text).context("the task's object is not in view")?;
         let keypoints = grid_in_box(&bbox, st.h, st.w);
         let on = segment_mask(&keypoints, seg, &bodies, self.filters.segment_rule, self.filters.area_threshold(size));
-        let condition = Condition { text, image: frame.rgb, size, keypoints };
+        let condition = Condition { text, image: frame.rgb.clone(), size, keypoints };
         let flow = self.generate(&condition, seed);
         let points = self.filter(&flow, Some(&on), seed);
         Ok(GeneratedFlow { flow, condition, points })

@@ -147,7 +147,7 @@ impl FlowEnv {
     }
 
     /// The generated flow of the initial condition of `seed` (made once).
-    fn episode_flow(&mut self, seed: u64, frame: crate::sim::Frame, seg: &crate::sim::Segmentation) -> Result<Option<Rc<EpisodeFlow>>> {
+    fn episode_flow(&mut self, seed: u64, frame: &crate::sim::Frame, seg: &crate::sim::Segmentation) -> Result<Option<Rc<EpisodeFlow>>> {
         let Some(generator) = self.generator.clone() else { return Ok(None) };
         if let Some(f) = self.cache.get(&seed) {
             return Ok(Some(f.clone()));
@@ -176,7 +176,7 @@ impl FlowEnv {
         self.steps = 0;
         let frame = self.env.render(&mut self.renderer, true)?;
         let seg = self.env.segment(&mut self.renderer)?;
-        let flow = self.episode_flow(seed, frame.clone(), &seg)?;
+        let flow = self.episode_flow(seed, &frame, &seg)?;
         let queries: Vec<[f32; 2]> = match &flow {
             Some(f) => f.queries.clone(),
             None => {
