@@ -153,7 +153,7 @@ mod tests {
 
     #[test]
     fn shapes_follow_the_levels() {
-        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 0).unwrap();
+        let (_seeded, device) = crate::nn::seeded_for_test(0);
         let ae = config().init(&device);
         let x = Tensor::<4>::random([2, 3, 32, 32], Distribution::Uniform(-1.0, 1.0), &device);
         let z = ae.encode(x.clone());
@@ -163,7 +163,8 @@ mod tests {
 
     #[test]
     fn a_few_steps_on_a_fixed_batch_lower_the_loss() {
-        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 1).unwrap().autodiff();
+        let (_seeded, device) = crate::nn::seeded_for_test(1);
+        let device = device.autodiff();
         let mut ae = config().init(&device);
         let x = Tensor::<4>::random([4, 3, 32, 32], Distribution::Uniform(-1.0, 1.0), &device);
         let mut opt = AdamWConfig::new().init();

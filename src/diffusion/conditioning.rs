@@ -167,7 +167,7 @@ mod tests {
 
     #[test]
     fn context_concatenates_the_three_encoders() {
-        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 0).unwrap();
+        let (_seeded, device) = crate::nn::seeded_for_test(0);
         let cfg = ConditioningConfig { dim: 32, vocab: 256, max_words: 8, patch: 16, keypoint_stride: 4 };
         let c = cfg.init(64, &device);
         let images = Tensor::<4>::zeros([2, 3, 64, 64], &device);

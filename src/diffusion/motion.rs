@@ -62,7 +62,7 @@ mod tests {
 
     #[test]
     fn a_fresh_motion_module_is_the_identity() {
-        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 2).unwrap();
+        let (_seeded, device) = crate::nn::seeded_for_test(2);
         let m = MotionModuleConfig::new(16, 4).init(&device);
         let x = Tensor::<5>::random([2, 5, 16, 3, 3], Distribution::Normal(0.0, 1.0), &device);
         let y = m.forward(x.clone());

@@ -91,7 +91,7 @@ mod tests {
     /// (up to float error), whatever the number of steps.
     #[test]
     fn ddim_with_an_oracle_recovers_the_data() {
-        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 1).unwrap();
+        let (_seeded, device) = crate::nn::seeded_for_test(1);
         let s = Scheduler::stable_diffusion();
         let x0 = Tensor::<4>::random([2, 3, 4, 4], Distribution::Uniform(-1.0, 1.0), &device);
         let eps = Tensor::<4>::random([2, 3, 4, 4], Distribution::Normal(0.0, 1.0), &device);

@@ -88,7 +88,7 @@ mod tests {
 
     #[test]
     fn self_and_cross_attention_keep_the_query_shape() {
-        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 5).unwrap();
+        let (_seeded, device) = crate::nn::seeded_for_test(5);
         let x = Tensor::<3>::random([2, 7, 16], Distribution::Normal(0.0, 1.0), &device);
         let ctx = Tensor::<3>::random([2, 3, 12], Distribution::Normal(0.0, 1.0), &device);
         let selfa = AttentionConfig::new(16, 4).init(&device);

@@ -28,6 +28,18 @@ pub fn device(kind: ComputeDevice, seed: u64) -> Result<Device> {
     Ok(device)
 }
 
+/// For unit tests: the CPU device seeded with `seed`, with a guard that
+/// keeps other unit tests (run on parallel threads in one process, sharing
+/// burn's one flex device and its generator) from drawing from it until the
+/// guard drops. Without it a test that checks same seed, same weights fails
+/// at random.
+#[cfg(test)]
+pub(crate) fn seeded_for_test(seed: u64) -> (std::sync::MutexGuard<'static, ()>, Device) {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let guard = LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    (guard, device(ComputeDevice::Flex, seed).unwrap())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -38,7 +50,8 @@ mod tests {
     /// A few real Adam steps of a linear regression on flex: the loss
     /// falls, and the same seed gives the same weights.
     fn fit(seed: u64) -> (f32, f32, Vec<f32>) {
-        let device = device(ComputeDevice::Flex, seed).unwrap().autodiff();
+        let (_seeded, device) = seeded_for_test(seed);
+        let device = device.autodiff();
         let mut model: Linear = LinearConfig::new(3, 1).init(&device);
         let mut opt = AdamConfig::new().init();
         let x = Tensor::<2>::from_data([[1.0f32, 0.0, 2.0], [0.5, -1.0, 0.0], [0.0, 1.0, 1.0], [2.0, 2.0, -1.0]], &device);

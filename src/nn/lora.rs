@@ -83,7 +83,7 @@ mod tests {
 
     #[test]
     fn lora_starts_as_the_base_layer() {
-        let device = crate::nn::device(crate::nn::ComputeDevice::Flex, 4).unwrap();
+        let (_seeded, device) = crate::nn::seeded_for_test(4);
         let with = LoraLinearConfig::new(8, 6).with_rank(4, 4.0).init(&device);
         assert!(with.has_adapter());
         let x = Tensor::<2>::random([3, 8], Distribution::Normal(0.0, 1.0), &device);

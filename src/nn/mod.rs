@@ -13,6 +13,8 @@ mod resblock;
 pub use attention::{Attention, AttentionConfig};
 pub use checkpoint::{load_module, save_module};
 pub use device::{device, ComputeDevice};
+#[cfg(test)]
+pub(crate) use device::seeded_for_test;
 pub use embedding::{sincos_2d, sinusoidal, sinusoidal_tensor};
 pub use lora::{LoraLinear, LoraLinearConfig};
 pub use resblock::{conv3x3, group_norm, ResBlock};
