@@ -101,6 +101,32 @@ rl:
   eval_every: 20000
   eval_episodes: 20
   checkpoint_every: 20000
+tracker:
+  model:
+    channels: 128          # CoTracker: 128-D stride-4 features, 4 levels, radius 3
+    levels: 4
+    radius: 3
+    dim: 384
+    heads: 8
+    blocks: 6
+    virtual_tracks: 64
+    iterations: 4
+    window: 8              # CoTracker's online windows: 8 frames, stride 4
+    stride: 4
+  steps: 50000
+  lr: 5.0e-4
+  weight_decay: 1.0e-5
+  batch: 1
+  points: 256
+  object_share: 0.75
+  max_frame_step: 3
+  gamma: 0.8
+  occluded_weight: 0.2
+  visibility_weight: 1.0
+  augment: {brightness: 0.15, contrast: 0.2, colour: 0.15, noise: 0.01}
+  holdout_every: 10
+  val_every: 500
+  checkpoint_every: 500
 pipeline:
   flow_stage: all          # the paper's stages: vae, decoder, spatial, motion
   eval_episodes: 20

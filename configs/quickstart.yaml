@@ -103,6 +103,32 @@ rl:
   eval_every: 10000
   eval_episodes: 10
   checkpoint_every: 10000
+tracker:
+  model:
+    channels: 48           # stride-4 feature width
+    levels: 3              # pyramid strides 4, 8, 16
+    radius: 3              # 7 x 7 correlation window per level
+    dim: 64                # transformer token width
+    heads: 4
+    blocks: 2              # each: attention along time, then across tracks
+    virtual_tracks: 16
+    iterations: 4          # refinements per window
+    window: 8              # frames per sliding window
+    stride: 4              # frames between windows (online lag up to stride - 1)
+  steps: 1800             # about an hour on 2 cores
+  lr: 5.0e-4               # peak; 50 warm-up steps, then a cosine to a tenth
+  weight_decay: 1.0e-4
+  batch: 4                 # clips per step
+  points: 64               # tracks per clip
+  object_share: 0.75       # tracks from the moving object's points; the rest from the keypoint grid
+  max_frame_step: 3        # clips take every k-th frame, k in 1..=3
+  gamma: 0.8
+  occluded_weight: 0.2
+  visibility_weight: 1.0
+  augment: {brightness: 0.15, contrast: 0.2, colour: 0.15, noise: 0.01}
+  holdout_every: 10
+  val_every: 100
+  checkpoint_every: 100
 pipeline:
   flow_stage: joint        # vae then one joint stage: the best held-out flow errors in the time budget
   eval_episodes: 20

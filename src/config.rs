@@ -21,6 +21,9 @@ pub struct Config {
     pub collect: crate::collect::CollectConfig,
     pub flow: crate::diffusion::TrainFlowConfig,
     pub rl: crate::rl::RlConfig,
+    /// The learned tracker (a config without the section gets the quickstart's).
+    #[serde(default = "quickstart_tracker")]
+    pub tracker: crate::tracker::TrackerConfig,
     pub pipeline: crate::commands::pipeline::PipelineConfig,
 }
 
@@ -39,6 +42,10 @@ pub struct EnvsConfig {
     /// and the largest per-episode target offset (m).
     pub expert_noise_std: f64,
     pub expert_noise_offset: f64,
+}
+
+fn quickstart_tracker() -> crate::tracker::TrackerConfig {
+    Config::quickstart().tracker
 }
 
 impl Config {
@@ -74,6 +81,7 @@ impl Config {
             return Err(anyhow!("envs.expert_noise_*: expected non-negative numbers"));
         }
         self.validate_collect()?;
+        self.tracker.validate()?;
         self.rl.validate()
     }
 

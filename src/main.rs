@@ -124,6 +124,43 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
+    /// Train the CoTracker-style point tracker on a dataset's videos and oracle tracks.
+    TrainTracker {
+        /// Dataset written by `collect` (with frames and tracks stored).
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Run folder (resumes when it holds an unfinished run of the same config).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        seed: Option<u64>,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: genflow::nn::ComputeDevice,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Track query points through a video with a trained tracker.
+    Track {
+        /// A train-tracker run folder.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// A folder of PNG frames or a GIF.
+        #[arg(long)]
+        video: PathBuf,
+        /// CSV of `frame,x,y` rows (pixels of the video).
+        #[arg(long)]
+        queries: PathBuf,
+        /// Output: .csv (point, frame, x, y, visible) or .gif (the tracks drawn).
+        #[arg(long, default_value = "tracks.csv")]
+        out: PathBuf,
+        /// Causal sliding windows (each frame sees only the past).
+        #[arg(long)]
+        online: bool,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: genflow::nn::ComputeDevice,
+        #[command(flatten)]
+        common: Common,
+    },
     /// collect -> train-flow -> train-rl -> eval for the config's task, with a report.
     Pipeline {
         /// Folder of every artefact (default: runs/quickstart).
@@ -134,7 +171,7 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
-    /// Evaluate a trained policy (`eval --checkpoint runs/NAME`), or a flow model (`eval flow`).
+    /// Evaluate a trained policy (`eval --checkpoint runs/NAME`), a flow model (`eval flow`) or a tracker (`eval tracker`).
     #[command(args_conflicts_with_subcommands = true)]
     Eval {
         #[command(subcommand)]
@@ -215,6 +252,12 @@ struct RlArgs {
     /// The flow model (a train-flow run folder).
     #[arg(long)]
     flow_checkpoint: Option<PathBuf>,
+    /// Which tracker follows the keypoints: oracle or learned.
+    #[arg(long, value_enum)]
+    tracker: Option<genflow::tracker::TrackerKind>,
+    /// A train-tracker run folder (with --tracker learned).
+    #[arg(long)]
+    tracker_checkpoint: Option<PathBuf>,
 }
 
 impl RlArgs {
@@ -227,6 +270,8 @@ impl RlArgs {
             frames: self.frames,
             keypoints: self.keypoints,
             flow_checkpoint: self.flow_checkpoint.clone(),
+            tracker: self.tracker,
+            tracker_checkpoint: self.tracker_checkpoint.clone(),
         }
     }
 }
@@ -267,6 +312,21 @@ enum EnvsCommand {
 
 #[derive(Subcommand)]
 enum EvalCommand {
+    /// TAP-Vid metrics of a trained tracker on held-out episodes (or another dataset), beside zero motion.
+    Tracker {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Track every k-th frame (RL tracks every action-repeat).
+        #[arg(long, default_value_t = 1)]
+        frame_step: usize,
+        /// Causal sliding windows, reading each frame's estimate when it arrives.
+        #[arg(long)]
+        online: bool,
+        #[arg(long, value_enum, default_value = "flex")]
+        device: genflow::nn::ComputeDevice,
+    },
     /// Generated versus true flows on the run's held-out episodes.
     Flow {
         #[arg(long)]
@@ -306,6 +366,15 @@ enum BenchCommand {
         /// The flow model for the env-steps measurement (default: the config's rl.flow_checkpoint).
         #[arg(long)]
         flow_checkpoint: Option<PathBuf>,
+    },
+    /// Tracker frames/s online and offline at 128 and 256 px for 128 points.
+    Tracker {
+        /// Frames per measurement.
+        #[arg(long, default_value_t = 32)]
+        frames: usize,
+        /// Time the paper-sized tracker instead of the config's.
+        #[arg(long)]
+        paper: bool,
     },
     /// Episodes/s and frames/s of `collect` with 1 and 2 workers.
     Collect {
@@ -385,6 +454,9 @@ fn run(cli: Cli) -> Result<()> {
             if tracker_checkpoint.is_some() && c.tracker != genflow::tracker::TrackerKind::Learned {
                 anyhow::bail!("--tracker-checkpoint goes with --tracker learned");
             }
+            if tracker_checkpoint.is_some() {
+                c.tracker_checkpoint = tracker_checkpoint;
+            }
             cfg.validate_collect()?;
             genflow::collect::run(&cfg.collect, seed.unwrap_or(cfg.seed), noise(&cfg), &out, common.json).map(|_| ())
         }
@@ -402,11 +474,21 @@ fn run(cli: Cli) -> Result<()> {
             };
             commands::flow::generate(&checkpoint, source, r.seed, &out, device, common.json)
         }
+        Command::TrainTracker { dataset, out, seed, device, common } => {
+            let cfg = Config::load(common.config.as_deref())?;
+            commands::tracker::train_tracker(&cfg.tracker, &dataset, &out, device, seed.unwrap_or(cfg.seed), common.json)
+        }
+        Command::Track { checkpoint, video, queries, out, online, device, common } => {
+            commands::tracker::track(&checkpoint, &video, &queries, &out, online, device, common.json)
+        }
+        Command::Eval { command: Some(EvalCommand::Tracker { checkpoint, dataset, frame_step, online, device }), common, .. } => {
+            commands::tracker::eval_tracker(&checkpoint, &dataset, frame_step, online, device, common.json)
+        }
         Command::Eval { command: Some(EvalCommand::Flow { checkpoint, dataset, seed, device }), common, .. } => {
             commands::flow::eval(&checkpoint, &dataset, seed, device, common.json).map(|_| ())
         }
         Command::Eval { command: None, checkpoint, episodes, noise, sweep, device, common } => {
-            let Some(checkpoint) = checkpoint else { anyhow::bail!("eval: give --checkpoint runs/NAME (a train-rl run), or use `eval flow`") };
+            let Some(checkpoint) = checkpoint else { anyhow::bail!("eval: give --checkpoint runs/NAME (a train-rl run), or use `eval flow` / `eval tracker`") };
             let noise = noise.as_deref().map(commands::rl::parse_noise).transpose()?;
             commands::rl::eval_policy(&checkpoint, episodes, noise, sweep.is_some(), device, common.json).map(|_| ())
         }
@@ -442,6 +524,10 @@ fn run(cli: Cli) -> Result<()> {
                         r.flow_checkpoint = flow_checkpoint;
                     }
                     commands::rl::bench_rl(&r, &Config::paper().rl, seconds, genflow::nn::ComputeDevice::Flex, common.json)
+                }
+                BenchCommand::Tracker { frames, paper } => {
+                    let t = if paper { Config::paper().tracker } else { cfg.tracker.clone() };
+                    commands::tracker::bench(&t, frames, common.json)
                 }
                 BenchCommand::Collect { episodes, sizes } => commands::bench::collect(&cfg, episodes, &sizes, common.json).map(|_| ()),
             }

@@ -9,11 +9,13 @@ use crate::env::Env;
 use crate::flow::{grid_in_box, moving_mask, resample_indices, sample_points, segment_mask, Detector, Flow, SegmentationDetector};
 use crate::sim::Renderer;
 use crate::tasks::ExpertNoise;
-use crate::tracker::{Observation, OracleTracker, PointTracker, TrackPoint};
+use crate::tracker::{LearnedTracker, Observation, OracleTracker, PointTracker, TrackPoint};
 
 /// Runs one episode and builds its arrays. Returns the record, the arrays
 /// (None when there is nothing to keep) and the number of frames rendered.
-pub fn collect_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &CollectConfig, noise: ExpertNoise) -> Result<(EpisodeRecord, Option<EpisodeArrays>, usize)> {
+/// With `learned`, the flow comes from the learned tracker run offline on
+/// every rendered frame; the stored full-rate tracks stay the oracle's.
+pub fn collect_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &CollectConfig, noise: ExpertNoise, learned: Option<&LearnedTracker>) -> Result<(EpisodeRecord, Option<EpisodeArrays>, usize)> {
     let size = cfg.size;
     env.reset(job.seed)?;
     let mut expert = env.expert(noise, job.seed);
@@ -62,6 +64,7 @@ pub fn collect_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &
         frames_index.push(0i64);
     }
     let mut rendered = 2;
+    let mut video: Vec<Vec<u8>> = if learned.is_some() { vec![first.rgb.clone()] } else { vec![] };
     loop {
         let action = env.expert_action(expert.as_mut());
         let info = env.step(&action)?;
@@ -71,6 +74,9 @@ pub fn collect_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &
         rendered += 1;
         let obs = Observation { frame: &frame, segmentation: None, camera: &camera, world: env.world() };
         tracks.push(tracker.step(&obs)?);
+        if learned.is_some() {
+            video.push(frame.rgb.clone());
+        }
         let step = env.steps();
         if cfg.frames_every > 0 && step % cfg.frames_every == 0 {
             frames.extend_from_slice(&frame.rgb);
@@ -85,7 +91,13 @@ pub fn collect_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &
     record.success = *success.last().unwrap_or(&false);
 
     let flow_index = resample_indices(tracks.len(), cfg.t);
-    let flow = Flow::from_tracks(&tracks, &flow_index, cfg.grid_h, cfg.grid_w);
+    let flow = match learned {
+        Some(l) => {
+            let refs: Vec<&[u8]> = video.iter().map(|f| f.as_slice()).collect();
+            Flow::from_tracks(&l.track_video(&refs, &queries), &flow_index, cfg.grid_h, cfg.grid_w)
+        }
+        None => Flow::from_tracks(&tracks, &flow_index, cfg.grid_h, cfg.grid_w),
+    };
     let moving = moving_mask(&flow, cfg.filters.moving_threshold(size));
     let on_object = segment_mask(&queries, &seg, &object_bodies, cfg.filters.segment_rule, cfg.filters.area_threshold(size));
     let both: Vec<bool> = moving.iter().zip(&on_object).map(|(a, b)| *a && *b).collect();

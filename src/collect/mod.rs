@@ -22,7 +22,7 @@ use crate::flow::FilterConfig;
 use crate::robots::RobotKind;
 use crate::sim::Renderer;
 use crate::tasks::{self, ExpertNoise};
-use crate::tracker::TrackerKind;
+use crate::tracker::{LearnedTracker, TrackerKind};
 
 /// Which episodes go into the dataset.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -56,7 +56,11 @@ pub struct CollectConfig {
     pub store_tracks: bool,
     pub keep: Keep,
     pub workers: usize,
+    /// Which tracker makes the flow (the stored `tracks` stay the oracle's: they are the truth).
     pub tracker: TrackerKind,
+    /// A train-tracker run, for `tracker: learned`.
+    #[serde(default)]
+    pub tracker_checkpoint: Option<PathBuf>,
     /// Render shadows (realistic light; about half the software render speed).
     pub shadows: bool,
 }
@@ -141,7 +145,11 @@ pub fn run(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, json:
 /// Runs (or resumes) a collection into `out`.
 pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -> Result<CollectSummary> {
     if cfg.tracker == TrackerKind::Learned {
-        bail!("--tracker learned needs a trained tracker (train-tracker lands with the tracker issue); use --tracker oracle");
+        let Some(dir) = &cfg.tracker_checkpoint else { bail!("--tracker learned needs --tracker-checkpoint runs/NAME (a train-tracker run)") };
+        let run = crate::tracker::TrackerRun::open(dir)?;
+        if run.state.size != cfg.size {
+            bail!("--tracker-checkpoint {}: trained on {} px frames, but collect renders {} px (--size)", dir.display(), run.state.size, cfg.size);
+        }
     }
     let jobs = plan(cfg, seed)?;
     let episodes_dir = out.join("episodes");
@@ -175,6 +183,7 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
         for _ in 0..workers {
             scope.spawn(|| {
                 let mut envs: HashMap<(&'static str, RobotKind), (Env, Renderer)> = HashMap::new();
+                let mut learned: Option<LearnedTracker> = None;
                 loop {
                     if abort.load(Ordering::Relaxed) {
                         break;
@@ -189,8 +198,12 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
                             renderer.set_shadows(cfg.shadows);
                             envs.insert((job.task, job.robot), (env, renderer));
                         }
+                        if cfg.tracker == TrackerKind::Learned && learned.is_none() {
+                            let dir = cfg.tracker_checkpoint.as_ref().expect("checked above");
+                            learned = Some(LearnedTracker::open(dir, &crate::nn::device(crate::nn::ComputeDevice::Flex, 0)?)?);
+                        }
                         let (env, renderer) = envs.get_mut(&(job.task, job.robot)).expect("inserted above");
-                        let (record, rendered) = write_episode(env, renderer, job, cfg, noise, &episodes_dir)?;
+                        let (record, rendered) = write_episode(env, renderer, job, cfg, noise, learned.as_ref(), &episodes_dir)?;
                         frames.fetch_add(rendered, Ordering::Relaxed);
                         Ok(record)
                     })();
@@ -250,8 +263,8 @@ fn finished(dir: &Path, job: &Job) -> Option<EpisodeRecord> {
     Some(r)
 }
 
-fn write_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &CollectConfig, noise: ExpertNoise, dir: &Path) -> Result<(EpisodeRecord, usize)> {
-    let (mut record, arrays, rendered) = collect_episode(env, renderer, job, cfg, noise)?;
+fn write_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &CollectConfig, noise: ExpertNoise, learned: Option<&LearnedTracker>, dir: &Path) -> Result<(EpisodeRecord, usize)> {
+    let (mut record, arrays, rendered) = collect_episode(env, renderer, job, cfg, noise, learned)?;
     if let Some(arrays) = arrays.filter(|_| record.kept) {
         let file = format!("{}.npz", job.name());
         let path = dir.join(&file);

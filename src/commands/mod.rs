@@ -7,6 +7,7 @@ pub mod flow;
 pub mod pipeline;
 pub mod render;
 pub mod rl;
+pub mod tracker;
 pub mod train;
 
 use anyhow::Result;

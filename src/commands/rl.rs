@@ -23,6 +23,8 @@ pub struct RlOverrides {
     pub frames: Option<usize>,
     pub keypoints: Option<usize>,
     pub flow_checkpoint: Option<PathBuf>,
+    pub tracker: Option<crate::tracker::TrackerKind>,
+    pub tracker_checkpoint: Option<PathBuf>,
 }
 
 impl RlOverrides {
@@ -50,6 +52,12 @@ impl RlOverrides {
         }
         if let Some(c) = &self.flow_checkpoint {
             cfg.flow_checkpoint = Some(c.clone());
+        }
+        if let Some(t) = self.tracker {
+            cfg.tracker = t;
+        }
+        if let Some(c) = &self.tracker_checkpoint {
+            cfg.tracker_checkpoint = Some(c.clone());
         }
         cfg.validate()
     }

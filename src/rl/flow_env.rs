@@ -25,7 +25,7 @@ use crate::diffusion::FlowGenerator;
 use crate::env::Env;
 use crate::flow::positions;
 use crate::sim::{Camera, Renderer};
-use crate::tracker::{Observation, OracleTracker, PointTracker, TrackerKind};
+use crate::tracker::{LearnedTracker, Observation, OracleTracker, PointTracker, TrackerKind};
 
 /// One initial condition's generated flow, reduced to the kept points.
 #[derive(Clone, Debug)]
@@ -70,6 +70,10 @@ pub struct FlowEnv {
     cache: HashMap<u64, Rc<EpisodeFlow>>,
     flow: Option<EpisodeFlow>,
     tracker: OracleTracker,
+    /// The learned tracker, when `rl.tracker: learned`: it sees one rendered
+    /// frame per agent step (the oracle still lifts the first frame's
+    /// points to 3-D for the observation's initial centroid).
+    learned: Option<LearnedTracker>,
     first: Vec<[f64; 2]>,
     now: Vec<[f64; 2]>,
     centroid_3d: [f64; 3],
@@ -79,9 +83,6 @@ pub struct FlowEnv {
 
 impl FlowEnv {
     pub fn new(cfg: &RlConfig, generator: Option<Rc<FlowGenerator>>) -> Result<Self> {
-        if cfg.tracker == TrackerKind::Learned {
-            bail!("rl.tracker: the learned tracker is not built yet (issue 8); use 'oracle'");
-        }
         let needs_flow = cfg.reward == RewardKind::Genflow || matches!(cfg.obs, ObsKind::Flow | ObsKind::Keypoints);
         if needs_flow && generator.is_none() {
             bail!("rl.flow_checkpoint: reward '{}' with observation '{}' needs a trained flow model", cfg.reward.name(), cfg.obs.name());
@@ -95,6 +96,17 @@ impl FlowEnv {
         let action_dim = match (cfg.action_space, full) {
             (ActionSpace::Position, 7) => 4,
             _ => full,
+        };
+        let learned = match (cfg.tracker, &cfg.tracker_checkpoint) {
+            (TrackerKind::Oracle, _) => None,
+            (TrackerKind::Learned, None) => bail!("rl.tracker: 'learned' needs rl.tracker_checkpoint (a train-tracker run)"),
+            (TrackerKind::Learned, Some(dir)) => {
+                let t = LearnedTracker::open(dir, &crate::nn::device(crate::nn::ComputeDevice::Flex, 0)?)?;
+                if t.size() != size {
+                    bail!("rl.tracker_checkpoint {}: trained on {} px frames, but the reward renders {size} px", dir.display(), t.size());
+                }
+                Some(t)
+            }
         };
         let mut cfg = cfg.clone();
         cfg.image_size = size;
@@ -111,6 +123,7 @@ impl FlowEnv {
             cache: HashMap::new(),
             flow: None,
             tracker: OracleTracker::new(),
+            learned,
             first: Vec::new(),
             now: Vec::new(),
             centroid_3d: [0.0; 3],
@@ -190,7 +203,13 @@ impl FlowEnv {
         };
         let obs = Observation { frame: &frame, segmentation: Some(&seg), camera: &self.camera, world: self.env.world() };
         self.tracker.start(&obs, &queries)?;
-        self.first = self.tracked(None);
+        self.first = match self.learned.as_mut() {
+            Some(l) => {
+                l.start(&obs, &queries)?;
+                queries.iter().map(|q| [q[0] as f64, q[1] as f64]).collect()
+            }
+            None => self.tracked(None),
+        };
         self.now = self.first.clone();
         let n = queries.len().max(1) as f64;
         self.centroid_3d = (0..queries.len()).fold([0.0; 3], |c, i| {
@@ -213,6 +232,16 @@ impl FlowEnv {
             .enumerate()
             .map(|(i, p)| p.unwrap_or_else(|| last.map(|l| l[i]).unwrap_or([0.0, 0.0])))
             .collect()
+    }
+
+    /// The learned tracker's points in a freshly rendered frame (the last
+    /// known place where it gives none).
+    fn track_learned(&mut self) -> Result<Vec<[f64; 2]>> {
+        let frame = self.env.render(&mut self.renderer, false)?;
+        let obs = Observation { frame: &frame, segmentation: None, camera: &self.camera, world: self.env.world() };
+        let l = self.learned.as_mut().expect("called with a learned tracker");
+        let pts = l.step(&obs)?;
+        Ok(pts.iter().zip(&self.now).map(|(p, last)| if p.u.is_finite() && p.v.is_finite() { [p.u as f64, p.v as f64] } else { *last }).collect())
     }
 
     /// The flow frame matching environment step `s`.
@@ -246,13 +275,18 @@ impl FlowEnv {
         let mut success = false;
         let size = self.cfg.image_size as f64;
         let start = self.steps;
-        for _ in 0..self.cfg.action_repeat {
+        for k in 0..self.cfg.action_repeat {
             if self.steps >= self.cfg.episode_steps {
                 break;
             }
             let info = self.env.step(&full)?;
             self.steps += 1;
-            self.now = self.tracked(Some(&self.now));
+            let last_inner = k + 1 == self.cfg.action_repeat || self.steps >= self.cfg.episode_steps;
+            if self.learned.is_none() {
+                self.now = self.tracked(Some(&self.now));
+            } else if last_inner {
+                self.now = self.track_learned()?;
+            }
             let match_ = match &self.flow {
                 Some(f) if self.cfg.reward == RewardKind::Genflow => r_delta(&self.observed_delta(), &f.delta(self.flow_frame(self.steps), size), self.cfg.reward_params.c),
                 _ => 0.0,

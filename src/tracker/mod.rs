@@ -1,10 +1,23 @@
 //! Point trackers: given query pixels in the first observation, where each
 //! point is, and whether it is visible, in every later one. The oracle reads
-//! the simulator; a learned CoTracker-style model plugs in behind the same trait.
+//! the simulator; the learned CoTracker-style model (`model.rs`, trained by
+//! `train.rs` on `collect` videos) sits behind the same trait.
 
+mod config;
+pub mod correlation;
+pub mod data;
+mod learned;
+pub mod metrics;
+pub mod model;
 mod oracle;
+pub mod train;
+pub mod window;
 
+pub use config::{AugmentConfig, TrackerConfig, TrackerModelConfig};
+pub use learned::LearnedTracker;
 pub use oracle::OracleTracker;
+pub use train::{train, TrackerRun};
+pub use window::{track_offline, OnlineTracks, Query};
 
 use anyhow::Result;
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,317 @@
+//! `train-tracker`: seeded clips from a dataset's training episodes, a
+//! position loss over the refinement iterations and a visibility loss,
+//! AdamW; validation on held-out episodes' clips; a run folder that resumes
+//! after a kill (weights, config, state, metrics CSV and a loss PNG).
+//!
+//! Run folder: `tracker.safetensors`, `tracker_config.json`, `state.json`,
+//! `metrics.csv`, `loss.png`. Adam's moments restart on resume.
+
+use anyhow::{bail, Context, Result};
+use burn::module::Module;
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::data::{load_episode, sample_clip, Clip, TrackingEpisode};
+use super::model::{TrackerNet, WindowInput, WindowOutput, STRIDE};
+use super::TrackerConfig;
+use crate::data::Dataset;
+use crate::nn::{load_module, save_module};
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrackerState {
+    pub step: usize,
+    pub size: usize,
+    pub dataset: String,
+    pub train_episodes: Vec<usize>,
+    pub val_episodes: Vec<usize>,
+    /// Seconds of training so far, over every resumed part.
+    #[serde(default)]
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrackerRow {
+    pub step: usize,
+    pub loss: f64,
+    /// Held-out clips: mean end-point error of visible points (px) and
+    /// visibility accuracy (%).
+    pub val_epe: Option<f64>,
+    pub val_vis: Option<f64>,
+    pub steps_per_s: f64,
+}
+
+/// A trained (or training) tracker run folder.
+pub struct TrackerRun {
+    pub dir: PathBuf,
+    pub config: TrackerConfig,
+    pub state: TrackerState,
+}
+
+impl TrackerRun {
+    pub fn open(dir: &Path) -> Result<Self> {
+        let read = |name: &str| std::fs::read_to_string(dir.join(name)).with_context(|| format!("{} is not a train-tracker run (no {name})", dir.display()));
+        let config: TrackerConfig = serde_json::from_str(&read("tracker_config.json")?).with_context(|| format!("{}/tracker_config.json", dir.display()))?;
+        let state: TrackerState = serde_json::from_str(&read("state.json")?).with_context(|| format!("{}/state.json", dir.display()))?;
+        Ok(Self { dir: dir.to_path_buf(), config, state })
+    }
+
+    pub fn load(&self, device: &Device) -> Result<TrackerNet> {
+        let mut net = TrackerNet::new(&self.config.model, device);
+        load_module(&mut net, &self.dir.join("tracker.safetensors"))?;
+        Ok(net)
+    }
+}
+
+/// A batch of clips as tensors and the window input.
+struct Batch {
+    frames: Tensor<4>,
+    input: WindowInput,
+    truth: Tensor<4>,
+    position_weight: Tensor<4>,
+    visible: Tensor<3>,
+    visibility_mask: Tensor<3>,
+    query_points: Vec<Vec<[f32; 2]>>,
+}
+
+fn batch(clips: &[Clip], cfg: &TrackerConfig, size: usize, device: &Device) -> Batch {
+    let (b, n, s) = (clips.len(), cfg.points, cfg.model.window);
+    let frames: Vec<f32> = clips.iter().flat_map(|c| c.frames.iter().copied()).collect();
+    let cat = |f: &dyn Fn(&Clip) -> Vec<f32>| clips.iter().flat_map(f).collect::<Vec<f32>>();
+    let truth = cat(&|c: &Clip| c.truth.iter().flat_map(|p| if p.u.is_finite() && p.v.is_finite() { [p.u, p.v] } else { [0.0, 0.0] }).collect());
+    let weight = cat(&|c: &Clip| {
+        c.truth.iter().zip(&c.active).map(|(p, a)| if p.u.is_finite() && p.v.is_finite() { a * if p.visible { 1.0 } else { cfg.occluded_weight } } else { 0.0 }).collect()
+    });
+    let visible = cat(&|c: &Clip| c.truth.iter().map(|p| if p.visible { 1.0 } else { 0.0 }).collect());
+    let vis_mask = cat(&|c: &Clip| c.truth.iter().zip(&c.active).map(|(p, a)| if p.u.is_finite() { *a } else { 0.0 }).collect());
+    let input = WindowInput {
+        queries: Tensor::<3>::zeros([b, n, 1], device),
+        query_xy: clips.iter().flat_map(|c| c.query_xy.iter().copied()).collect(),
+        init_xy: clips.iter().flat_map(|c| c.init_xy.iter().copied()).collect(),
+        init_vis: cat(&|c: &Clip| c.init_vis.clone()),
+        active: cat(&|c: &Clip| c.active.clone()),
+        b,
+        n,
+        s,
+    };
+    Batch {
+        frames: Tensor::from_data(TensorData::new(frames, [b * (s + 1), 3, size, size]), device),
+        input,
+        truth: Tensor::from_data(TensorData::new(truth, [b, n, s, 2]), device),
+        position_weight: Tensor::from_data(TensorData::new(weight, [b, n, s, 1]), device),
+        visible: Tensor::from_data(TensorData::new(visible, [b, n, s]), device),
+        visibility_mask: Tensor::from_data(TensorData::new(vis_mask, [b, n, s]), device),
+        query_points: clips.iter().map(|c| c.query_xy.clone()).collect(),
+    }
+}
+
+/// Runs the net on a batch: encodes the S + 1 frames of every clip, takes
+/// the query features from the first, the window from the rest.
+fn forward(net: &TrackerNet, mut batch: Batch) -> (WindowOutput, Batch) {
+    let (b, s) = (batch.input.b, batch.input.s);
+    let feats = net.encoder.forward(batch.frames.clone());
+    let [_, c, h, w] = feats.dims();
+    let feats = feats.reshape([b, s + 1, c, h, w]);
+    let query_maps = feats.clone().slice([0..b, 0..1, 0..c, 0..h, 0..w]).reshape([b, c, h, w]);
+    batch.input.queries = net.query_features(query_maps, &batch.query_points);
+    let window = feats.slice([0..b, 1..s + 1, 0..c, 0..h, 0..w]).reshape([b * s, c, h, w]);
+    let pyramid: Vec<Tensor<5>> = net
+        .pyramid(window)
+        .into_iter()
+        .map(|m| {
+            let [_, c, h, w] = m.dims();
+            m.reshape([b, s, c, h, w])
+        })
+        .collect();
+    (net.forward_window(&pyramid, &batch.input), batch)
+}
+
+/// The training loss: gamma-weighted L1 (in stride-4 cells) over the
+/// iterations, plus weighted binary cross-entropy of visibility.
+fn loss(out: &WindowOutput, batch: &Batch, cfg: &TrackerConfig) -> Tensor<1> {
+    let k = out.positions.len();
+    let norm = batch.position_weight.clone().sum().add_scalar(1e-6);
+    let mut total: Option<Tensor<1>> = None;
+    for (i, p) in out.positions.iter().enumerate() {
+        let gamma = cfg.gamma.powi((k - 1 - i) as i32);
+        let l1 = (p.clone() - batch.truth.clone()).abs().div_scalar(STRIDE) * batch.position_weight.clone();
+        let term = (l1.sum() / norm.clone()).mul_scalar(gamma);
+        total = Some(match total {
+            Some(t) => t + term,
+            None => term,
+        });
+    }
+    let z = out.visibility.clone();
+    // log(1 + exp(z)) - y z, written stably.
+    let bce = relu(z.clone()) - z.clone() * batch.visible.clone() + z.abs().neg().exp().add_scalar(1.0).log();
+    let vis = (bce * batch.visibility_mask.clone()).sum() / batch.visibility_mask.clone().sum().add_scalar(1e-6);
+    total.expect("at least one iteration") + vis.mul_scalar(cfg.visibility_weight)
+}
+
+/// Held-out clips: mean end-point error (px) on visible active points and
+/// visibility accuracy (%).
+fn validate(net: &TrackerNet, clips: &[Clip], cfg: &TrackerConfig, size: usize, device: &Device) -> Option<(f64, f64)> {
+    if clips.is_empty() {
+        return None;
+    }
+    let (mut err, mut count, mut right, mut judged) = (0.0f64, 0usize, 0usize, 0usize);
+    for chunk in clips.chunks(cfg.batch) {
+        let (out, _) = forward(net, batch(chunk, cfg, size, device));
+        let (xy, vis) = out.host();
+        let truth = chunk.iter().flat_map(|c| c.truth.iter().zip(&c.active));
+        for ((g, a), (p, v)) in truth.zip(xy.iter().zip(&vis)) {
+            if *a == 0.0 || !g.u.is_finite() {
+                continue;
+            }
+            judged += 1;
+            if (*v > 0.5) == g.visible {
+                right += 1;
+            }
+            if g.visible {
+                err += (((p[0] - g.u).powi(2) + (p[1] - g.v).powi(2)) as f64).sqrt();
+                count += 1;
+            }
+        }
+    }
+    Some((err / count.max(1) as f64, 100.0 * right as f64 / judged.max(1) as f64))
+}
+
+/// Linear warm-up over the first 50 steps (or a tenth of the run, if
+/// shorter), then a cosine from `lr` down to a tenth of it.
+pub fn learning_rate(cfg: &TrackerConfig, step: usize) -> f64 {
+    let warm = 50.min(cfg.steps / 10).max(1);
+    if step < warm {
+        return cfg.lr * (step + 1) as f64 / warm as f64;
+    }
+    let progress = (step - warm) as f64 / (cfg.steps - warm).max(1) as f64;
+    cfg.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * progress.min(1.0)).cos()))
+}
+
+fn write_state(dir: &Path, state: &TrackerState) -> Result<()> {
+    crate::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())
+}
+
+fn read_rows(path: &Path) -> Vec<TrackerRow> {
+    let Ok(text) = std::fs::read_to_string(path) else { return vec![] };
+    text.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some(TrackerRow { step: f.first()?.parse().ok()?, loss: f.get(1)?.parse().ok()?, val_epe: f.get(2)?.parse().ok(), val_vis: f.get(3)?.parse().ok(), steps_per_s: f.get(4)?.parse().ok()? })
+        })
+        .collect()
+}
+
+fn write_rows(path: &Path, rows: &[TrackerRow]) -> Result<()> {
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.4}")).unwrap_or_default();
+    let mut text = String::from("step,loss,val_epe_px,val_visibility_pct,steps_per_s\n");
+    for r in rows {
+        text.push_str(&format!("{},{:.5},{},{},{:.3}\n", r.step, r.loss, opt(r.val_epe), opt(r.val_vis), r.steps_per_s));
+    }
+    crate::io::write_atomic(path, text.as_bytes())?;
+    let mut series = vec![rows.iter().map(|r| (r.step as f64, r.loss)).collect::<Vec<_>>()];
+    let val: Vec<(f64, f64)> = rows.iter().filter_map(|r| r.val_epe.map(|e| (r.step as f64, e))).collect();
+    if !val.is_empty() {
+        series.push(val);
+    }
+    crate::io::line_plot_png(&path.with_file_name("loss.png"), &series, true)
+}
+
+/// Trains a tracker on `dataset` into `dir` (resuming when it holds a run
+/// of the same config). Returns the metric rows.
+pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate::nn::ComputeDevice, seed: u64, quiet: bool) -> Result<Vec<TrackerRow>> {
+    cfg.validate()?;
+    let ds = Dataset::open(dataset)?;
+    if ds.is_empty() {
+        bail!("{}: the dataset has no episodes", dataset.display());
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let cfg_path = dir.join("tracker_config.json");
+    let mut state = if dir.join("state.json").exists() {
+        let old: TrackerConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path).with_context(|| format!("{} has a state.json but no readable tracker_config.json", dir.display()))?)?;
+        if &old != cfg {
+            bail!("{} was trained with another tracker config; train into a new --out folder", dir.display());
+        }
+        serde_json::from_str::<TrackerState>(&std::fs::read_to_string(dir.join("state.json"))?).with_context(|| format!("{}/state.json", dir.display()))?
+    } else {
+        let (train_episodes, val_episodes) = crate::diffusion::split(ds.len(), cfg.holdout_every);
+        TrackerState { step: 0, size: ds.manifest.size, dataset: dataset.display().to_string(), train_episodes, val_episodes, seconds: 0.0 }
+    };
+    let load = |ids: &[usize]| ids.iter().map(|&i| load_episode(&ds, i)).collect::<Result<Vec<TrackingEpisode>>>();
+    let train_eps = load(&state.train_episodes)?;
+    let val_eps = load(&state.val_episodes)?;
+    let size = state.size;
+    if !dir.join("state.json").exists() {
+        crate::io::write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
+    }
+    // Fixed held-out clips.
+    let mut vrng = ChaCha8Rng::seed_from_u64(seed ^ 0x7a11);
+    let val_clips: Vec<Clip> = if val_eps.is_empty() {
+        vec![]
+    } else {
+        (0..8 * cfg.batch).filter_map(|i| sample_clip(&val_eps[i % val_eps.len()], cfg, &mut vrng)).collect()
+    };
+    let device = crate::nn::device(device_kind, seed)?;
+    let ad = device.clone().autodiff();
+    let weights = dir.join("tracker.safetensors");
+    let mut net = TrackerNet::new(&cfg.model, &ad);
+    if state.step > 0 {
+        load_module(&mut net, &weights).context("the tracker to continue from")?;
+    }
+    let mut opt = AdamWConfig::new().with_weight_decay(cfg.weight_decay).with_grad_clipping(Some(GradientClippingConfig::Norm(1.0))).init();
+    let metrics_path = dir.join("metrics.csv");
+    let mut rows: Vec<TrackerRow> = read_rows(&metrics_path).into_iter().filter(|r| r.step <= state.step).collect();
+    let bar = crate::commands::progress(cfg.steps as u64, "tracker");
+    bar.set_position(state.step as u64);
+    let (t0, start, seconds0) = (Instant::now(), state.step, state.seconds);
+    let mut recent = Vec::new();
+    for step in state.step..cfg.steps {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7ac6_0000_0000 ^ step as u64);
+        let mut clips = Vec::with_capacity(cfg.batch);
+        while clips.len() < cfg.batch {
+            let e = &train_eps[rng.random_range(0..train_eps.len())];
+            if let Some(c) = sample_clip(e, cfg, &mut rng) {
+                clips.push(c);
+            }
+        }
+        let (out, b) = forward(&net, batch(&clips, cfg, size, &ad));
+        let l = loss(&out, &b, cfg);
+        let value = l.clone().into_scalar::<f32>() as f64;
+        if !value.is_finite() {
+            bail!("the tracker loss became {value} at step {step}; stopped. The last good checkpoint is in {}", dir.display());
+        }
+        let grads = GradientsParams::from_grads(l.backward(), &net);
+        net = opt.step(learning_rate(cfg, step), net, grads);
+        recent.push(value);
+        let done = step + 1;
+        bar.set_position(done as u64);
+        bar.set_message(format!("loss {value:.3}"));
+        let last = done == cfg.steps;
+        if done % cfg.val_every == 0 || last {
+            let v = validate(&net.valid(), &val_clips, cfg, size, &device);
+            let mean = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
+            recent.clear();
+            let row = TrackerRow { step: done, loss: mean, val_epe: v.map(|x| x.0), val_vis: v.map(|x| x.1), steps_per_s: (done - start) as f64 / t0.elapsed().as_secs_f64() };
+            if !quiet {
+                tracing::info!(step = done, loss = mean, val_epe = ?row.val_epe, val_vis = ?row.val_vis, "train-tracker");
+                bar.suspend(|| eprintln!("step {done}: loss {mean:.4}, held-out end-point error {} px, visibility {} %", row.val_epe.map_or("-".into(), |x| format!("{x:.2}")), row.val_vis.map_or("-".into(), |x| format!("{x:.1}"))));
+            }
+            rows.push(row);
+        }
+        if done % cfg.checkpoint_every == 0 || last {
+            save_module(&net.valid(), &weights)?;
+            state.step = done;
+            state.seconds = seconds0 + t0.elapsed().as_secs_f64();
+            write_state(dir, &state)?;
+            write_rows(&metrics_path, &rows)?;
+        }
+    }
+    bar.finish_and_clear();
+    Ok(rows)
+}
