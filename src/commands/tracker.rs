@@ -62,6 +62,8 @@ struct EvalSummary {
     points: usize,
     frame_step: usize,
     online: bool,
+    /// The first episode's frames with the true (white rings) and learned (dots) tracks.
+    gif: String,
     learned: TapVidMetrics,
     zero_motion: TapVidMetrics,
     frames_per_s: f64,
@@ -90,7 +92,8 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
     let (mut learned, mut zero) = (TapVidCounts::default(), TapVidCounts::default());
     let (mut frames_tracked, mut seconds, mut points) = (0usize, 0.0f64, 0usize);
     let bar = super::progress(episodes.len() as u64, "eval tracker");
-    for &i in &episodes {
+    let gif = checkpoint.join(if same { "eval_tracker.gif" } else { "eval_tracker_other.gif" });
+    for (n, &i) in episodes.iter().enumerate() {
         let ep = load_episode(&ds, i)?;
         let pts: Vec<usize> = if ep.object_points.is_empty() { (0..ep.tracks[0].len()).collect() } else { ep.object_points.clone() };
         let pts: Vec<usize> = pts.into_iter().filter(|&k| ep.tracks[0][k].visible && ep.tracks[0][k].u.is_finite()).collect();
@@ -114,6 +117,10 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
         points += pts.len();
         let qf = vec![0; pts.len()];
         learned.add(&truth, &pred, &qf, ep.size as f32);
+        if n == 0 {
+            let video: Vec<Vec<u8>> = frames.iter().map(|f| f.to_vec()).collect();
+            write_comparison_gif(&gif, &video, ep.size, &truth, &pred)?;
+        }
         let qxy: Vec<[f32; 2]> = queries.iter().map(|q| q.xy).collect();
         zero.add(&truth, &zero_motion(&truth, &qxy), &qf, ep.size as f32);
         bar.inc(1);
@@ -127,6 +134,7 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
         points,
         frame_step,
         online,
+        gif: gif.display().to_string(),
         learned: learned.metrics(),
         zero_motion: zero.metrics(),
         frames_per_s: frames_tracked as f64 / seconds.max(1e-9),
@@ -134,7 +142,7 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
     emit(&s, json, |s| {
         let row = |name: &str, m: &TapVidMetrics| format!("  {name:<12} delta_avg {:>5.1}  OA {:>5.1}  AJ {:>5.1}  (delta at 1/2/4/8/16 px@256: {})", m.delta_avg, m.occlusion_accuracy, m.average_jaccard, m.delta.iter().map(|d| format!("{d:.0}")).collect::<Vec<_>>().join("/"));
         format!(
-            "tracker {} on {} ({} episodes: {}, {} points, every {} frame(s), {}; {:.1} frames/s):\n{}\n{}",
+            "tracker {} on {} ({} episodes: {}, {} points, every {} frame(s), {}; {:.1} frames/s; {}):\n{}\n{}",
             s.checkpoint,
             s.dataset,
             s.episodes,
@@ -143,6 +151,7 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
             s.frame_step,
             if s.online { "online" } else { "offline" },
             s.frames_per_s,
+            s.gif,
             row("learned", &s.learned),
             row("zero motion", &s.zero_motion)
         )
@@ -300,6 +309,28 @@ pub fn write_tracks_gif(out: &Path, frames: &[Vec<u8>], w: usize, h: usize, trac
         out_frames.push(img.into_raw());
     }
     crate::io::write_gif(out, &out_frames, w, h, 10.0)
+}
+
+/// Frames with the truth (white rings; none where hidden) and the learned
+/// tracks (dots: yellow visible, blue called hidden), scaled up 2x.
+fn write_comparison_gif(out: &Path, frames: &[Vec<u8>], size: usize, truth: &[Vec<TrackPoint>], pred: &[Vec<TrackPoint>]) -> Result<()> {
+    use imageproc::drawing::{draw_filled_circle_mut, draw_hollow_circle_mut};
+    let k = 2u32;
+    let side = size as u32 * k;
+    let mut out_frames = Vec::with_capacity(frames.len());
+    for (t, f) in frames.iter().enumerate() {
+        let img = RgbImage::from_raw(size as u32, size as u32, f.clone()).expect("a frame of its own size");
+        let mut img = image::imageops::resize(&img, side, side, image::imageops::FilterType::Nearest);
+        for (g, p) in truth[t].iter().zip(&pred[t]) {
+            if g.visible && g.u.is_finite() {
+                draw_hollow_circle_mut(&mut img, ((g.u * k as f32) as i32, (g.v * k as f32) as i32), 3, Rgb([255, 255, 255]));
+            }
+            let c = if p.visible { Rgb([255, 220, 0]) } else { Rgb([0, 120, 255]) };
+            draw_filled_circle_mut(&mut img, ((p.u * k as f32) as i32, (p.v * k as f32) as i32), 1, c);
+        }
+        out_frames.push(img.into_raw());
+    }
+    crate::io::write_gif(out, &out_frames, side as usize, side as usize, 15.0)
 }
 
 #[derive(Serialize)]
