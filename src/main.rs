@@ -66,6 +66,12 @@ enum Command {
         /// Checkpoint of a learned tracker (with --tracker learned).
         #[arg(long)]
         tracker_checkpoint: Option<PathBuf>,
+        /// Who acts: the scripted expert, or a trained policy (with --policy-checkpoint).
+        #[arg(long, value_enum)]
+        policy: Option<genflow::collect::CollectPolicy>,
+        /// A train-rl run (with --policy checkpoint).
+        #[arg(long)]
+        policy_checkpoint: Option<PathBuf>,
         #[command(flatten)]
         common: Common,
     },
@@ -427,7 +433,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
-        Command::Collect { tasks, robots, episodes_per_task, size, workers, out, seed, keep, tracker, tracker_checkpoint, common } => {
+        Command::Collect { tasks, robots, episodes_per_task, size, workers, out, seed, keep, tracker, tracker_checkpoint, policy, policy_checkpoint, common } => {
             let mut cfg = Config::load(common.config.as_deref())?;
             let c = &mut cfg.collect;
             if let Some(t) = tasks {
@@ -456,6 +462,15 @@ fn run(cli: Cli) -> Result<()> {
             }
             if tracker_checkpoint.is_some() {
                 c.tracker_checkpoint = tracker_checkpoint;
+            }
+            if let Some(p) = policy {
+                c.policy = p;
+            }
+            if policy_checkpoint.is_some() && c.policy != genflow::collect::CollectPolicy::Checkpoint {
+                anyhow::bail!("--policy-checkpoint goes with --policy checkpoint");
+            }
+            if policy_checkpoint.is_some() {
+                c.policy_checkpoint = policy_checkpoint;
             }
             cfg.validate_collect()?;
             genflow::collect::run(&cfg.collect, seed.unwrap_or(cfg.seed), noise(&cfg), &out, common.json).map(|_| ())

@@ -162,6 +162,18 @@ fn pipeline_runs_end_to_end_and_writes_a_report() {
         assert!(header.split(',').any(|h| h == k), "{k} not in {header}");
     }
     assert!(csv.lines().count() >= 4);
+    // The trained policy can act in `collect` in place of the expert.
+    let pol = dir.join("policy-data");
+    let c = cfg.to_str().unwrap();
+    ok(&["collect", "--config", c, "--episodes-per-task", "1", "--policy", "checkpoint", "--policy-checkpoint", out.join("rl").to_str().unwrap(), "--keep", "all", "--out", pol.to_str().unwrap()]);
+    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(pol.join("manifest.json")).unwrap()).unwrap();
+    let counts = &manifest["counts"]["pick-n-place/sphere"];
+    assert_eq!(counts[0].as_u64().unwrap() + counts[1].as_u64().unwrap(), 1, "one episode, kept or dropped: {counts}");
+    // (A policy this small rarely moves the object, so the moving filter may drop it.)
+    let record = std::fs::read_to_string(pol.join("episodes/pick-n-place_sphere_00000.json")).unwrap();
+    assert!(record.contains("\"length\": 40"), "the policy's episodes run to rl.episode_steps: {record}");
+    let err = genflow(&["collect", "--config", c, "--tasks", "opening", "--policy", "checkpoint", "--policy-checkpoint", out.join("rl").to_str().unwrap(), "--out", dir.join("x").to_str().unwrap()]);
+    assert!(!err.status.success() && String::from_utf8_lossy(&err.stderr).contains("trained on pick-n-place"));
 }
 
 fn train_args<'a>(cfg: &'a str, flow: &'a str, out: &'a str) -> Vec<&'a str> {

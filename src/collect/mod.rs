@@ -6,7 +6,7 @@
 
 mod episode;
 
-pub use episode::collect_episode;
+pub use episode::{collect_episode, run_episode, Driver};
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -32,6 +32,17 @@ pub enum Keep {
     Success,
     /// Every episode, failed ones flagged by their success array.
     All,
+}
+
+/// Who acts in `collect`'s episodes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum CollectPolicy {
+    /// The task's scripted expert (with the configured noise).
+    #[default]
+    Expert,
+    /// A trained genflow policy (`policy_checkpoint`), acting greedily.
+    Checkpoint,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -61,6 +72,12 @@ pub struct CollectConfig {
     /// A train-tracker run, for `tracker: learned`.
     #[serde(default)]
     pub tracker_checkpoint: Option<PathBuf>,
+    /// Who acts: the scripted expert, or a trained genflow policy.
+    #[serde(default)]
+    pub policy: CollectPolicy,
+    /// A train-rl run, for `policy: checkpoint` (its task and robot only).
+    #[serde(default)]
+    pub policy_checkpoint: Option<PathBuf>,
     /// Render shadows (realistic light; about half the software render speed).
     pub shadows: bool,
 }
@@ -152,6 +169,13 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
         }
     }
     let jobs = plan(cfg, seed)?;
+    if cfg.policy == CollectPolicy::Checkpoint {
+        let Some(dir) = &cfg.policy_checkpoint else { bail!("--policy checkpoint needs --policy-checkpoint runs/NAME (a train-rl run)") };
+        let run = crate::commands::rl::read_run_config(dir)?;
+        if let Some(j) = jobs.iter().find(|j| j.task != run.rl.task || j.robot != run.rl.robot) {
+            bail!("--policy-checkpoint {}: the policy was trained on {} with {}, but collect plans {} with {} (give --tasks {} --robots {})", dir.display(), run.rl.task, run.rl.robot.name(), j.task, j.robot.name(), run.rl.task, run.rl.robot.name());
+        }
+    }
     let episodes_dir = out.join("episodes");
     std::fs::create_dir_all(&episodes_dir).with_context(|| format!("cannot create {}", episodes_dir.display()))?;
     // A resumed run must be the same run: same config, same seed.
@@ -184,6 +208,7 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
             scope.spawn(|| {
                 let mut envs: HashMap<(&'static str, RobotKind), (Env, Renderer)> = HashMap::new();
                 let mut learned: Option<LearnedTracker> = None;
+                let mut policy: Option<crate::commands::rl::Policy> = None;
                 loop {
                     if abort.load(Ordering::Relaxed) {
                         break;
@@ -202,8 +227,16 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
                             let dir = cfg.tracker_checkpoint.as_ref().expect("checked above");
                             learned = Some(LearnedTracker::open(dir, &crate::nn::device(crate::nn::ComputeDevice::Flex, 0)?)?);
                         }
+                        if cfg.policy == CollectPolicy::Checkpoint && policy.is_none() {
+                            let dir = cfg.policy_checkpoint.as_ref().expect("checked above");
+                            policy = Some(crate::commands::rl::load_policy(dir, crate::nn::ComputeDevice::Flex, None)?);
+                        }
                         let (env, renderer) = envs.get_mut(&(job.task, job.robot)).expect("inserted above");
-                        let (record, rendered) = write_episode(env, renderer, job, cfg, noise, learned.as_ref(), &episodes_dir)?;
+                        let driver = match policy.as_mut() {
+                            Some(p) => Driver::Policy(p),
+                            None => Driver::Expert(noise),
+                        };
+                        let (record, rendered) = write_episode(env, renderer, job, cfg, driver, learned.as_ref(), &episodes_dir)?;
                         frames.fetch_add(rendered, Ordering::Relaxed);
                         Ok(record)
                     })();
@@ -263,8 +296,8 @@ fn finished(dir: &Path, job: &Job) -> Option<EpisodeRecord> {
     Some(r)
 }
 
-fn write_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &CollectConfig, noise: ExpertNoise, learned: Option<&LearnedTracker>, dir: &Path) -> Result<(EpisodeRecord, usize)> {
-    let (mut record, arrays, rendered) = collect_episode(env, renderer, job, cfg, noise, learned)?;
+fn write_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &CollectConfig, driver: Driver, learned: Option<&LearnedTracker>, dir: &Path) -> Result<(EpisodeRecord, usize)> {
+    let (mut record, arrays, rendered) = run_episode(Some(env), renderer, job, cfg, driver, learned)?;
     if let Some(arrays) = arrays.filter(|_| record.kept) {
         let file = format!("{}.npz", job.name());
         let path = dir.join(&file);

@@ -267,6 +267,13 @@ impl FlowEnv {
 
     /// Applies `action` for `action_repeat` environment steps.
     pub fn step(&mut self, action: &[f32]) -> Result<StepOut> {
+        self.step_with(action, &mut |_, _, _| Ok(()))
+    }
+
+    /// `step`, calling `after` after every environment step with the env,
+    /// the full action applied and the step's info (`collect --policy
+    /// checkpoint` records the episode there).
+    pub fn step_with(&mut self, action: &[f32], after: &mut dyn FnMut(&mut Env, &[f64], &crate::env::StepInfo) -> Result<()>) -> Result<StepOut> {
         if action.len() != self.action_dim {
             bail!("an action of {} numbers, the policy's action has {}", action.len(), self.action_dim);
         }
@@ -280,6 +287,7 @@ impl FlowEnv {
                 break;
             }
             let info = self.env.step(&full)?;
+            after(&mut self.env, &full, &info)?;
             self.steps += 1;
             let last_inner = k + 1 == self.cfg.action_repeat || self.steps >= self.cfg.episode_steps;
             if self.learned.is_none() {
