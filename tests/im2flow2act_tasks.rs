@@ -209,3 +209,34 @@ fn hull_area_of_known_shapes() {
     assert!((folding::hull_area(&[[0.0, 0.0], [2.0, 0.0], [0.0, 1.0]]) - 1.0).abs() < 1e-12);
     assert_eq!(folding::hull_area(&[[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]), 0.0);
 }
+
+/// Sets the peg's pose: centre and a turn about world x (radians).
+fn place_peg(env: &mut Env, c: [f64; 3], roll: f64) {
+    let w = env.world_mut();
+    let a = w.joint_qpos_addr(w.joint_id("peg_free").unwrap());
+    let q = w.data_mut().qpos_mut();
+    q[a..a + 3].copy_from_slice(&c);
+    q[a + 3..a + 7].copy_from_slice(&[(roll / 2.0).cos(), (roll / 2.0).sin(), 0.0, 0.0]);
+    w.forward();
+}
+
+#[test]
+fn peg_tilt_is_measured_from_the_vertical_on_hand_set_poses() {
+    let mut env = Env::new("pivoting", RobotKind::Ur5).unwrap();
+    env.reset(0).unwrap();
+    let gauge = genflow::tasks::pivoting::PegGauge::new(env.world()).unwrap();
+    let lying = gauge.tilt(env.world());
+    assert!((lying - std::f64::consts::FRAC_PI_2).abs() < 1e-6, "a lying peg is pi/2 from vertical, got {lying}");
+    for deg in [0.0_f64, 5.0, 9.5, 30.0, 60.0, 90.0, 180.0] {
+        // Turned about x from lying along y: 90 degrees stands it up, so
+        // its tilt from vertical is |90 - deg| folded into [0, 90].
+        place_peg(&mut env, [0.5, 0.1, 0.08], deg.to_radians());
+        let want = (90.0 - deg).abs().min(180.0 - (90.0 - deg).abs()).to_radians();
+        let got = gauge.tilt(env.world());
+        assert!((got - want).abs() < 1e-9, "turned {deg} deg: tilt {got}, expected {want}");
+        assert_eq!(gauge.upright(env.world()), want <= 10f64.to_radians() + 1e-12, "turned {deg} deg");
+    }
+    // Standing must hold for 5 control steps: the first upright reading is not success.
+    place_peg(&mut env, [0.5, 0.1, 0.07], std::f64::consts::FRAC_PI_2);
+    assert!(!env.phase().success, "upright for an instant is not yet standing");
+}

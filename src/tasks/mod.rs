@@ -8,6 +8,7 @@ pub mod opening;
 mod pick_n_place;
 pub mod pouring;
 pub mod folding;
+pub mod pivoting;
 
 pub use expert::{Expert, ExpertNoise, Waypoint};
 
@@ -52,7 +53,7 @@ pub struct TaskSpec {
 
 /// All tasks genflow has, in a stable order.
 pub fn registry() -> &'static [TaskSpec] {
-    static TASKS: [TaskSpec; 9] = [
+    static TASKS: [TaskSpec; 10] = [
         pick_n_place::SPEC, opening::SPEC,
         // Meta-World v3 (src/tasks/metaworld)
         metaworld::ASSEMBLY,
@@ -62,6 +63,7 @@ pub fn registry() -> &'static [TaskSpec] {
         metaworld::STICK_PULL,
         pouring::SPEC,
         folding::SPEC,
+        pivoting::SPEC,
     ];
     &TASKS
 }
