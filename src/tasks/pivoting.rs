@@ -16,7 +16,7 @@
 //! peg's near end (B) is one of 5 and its action script one of 5, both from
 //! the episode seed (`seed % 5`, `seed / 5 % 5`), from the varied starts.
 
-use nalgebra::Vector3;
+use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use std::cell::Cell;
@@ -24,7 +24,7 @@ use std::path::PathBuf;
 
 use super::expert::{dist, Expert, ExpertNoise, Waypoint};
 use super::{asset, Domain, Init, Phase, Task, TaskSpec};
-use crate::robots::{ur5_start_rotation, Robot, RobotKind};
+use crate::robots::{Robot, RobotKind};
 use crate::sim::{SimError, World};
 
 pub const SPEC: TaskSpec = TaskSpec {
@@ -47,6 +47,11 @@ const PEG_HALF_LENGTH: f64 = 0.07;
 const PEG_HALF_WIDTH: f64 = 0.015;
 const WALL_HALF_THICKNESS: f64 = 0.02;
 const WALL_HALF_HEIGHT: f64 = 0.11;
+/// How far the ledge at the wall's foot reaches out from its face (the
+/// scene's `ledge` geom).
+const LEDGE_DEPTH: f64 = 0.032;
+/// Radius of end B's round nose (the scene's `peg_nose`), the peg's half thickness.
+const NOSE_RADIUS: f64 = 0.015;
 
 fn scene(robot: RobotKind) -> PathBuf {
     asset(&format!("scenes/pivoting_{}.xml", robot.name()))
@@ -96,9 +101,14 @@ impl PegGauge {
         self.tilt(world) <= SUCCESS_TILT
     }
 
-    /// Centre of the peg's near end face (B, the pushed one).
+    /// The tip of the peg's near end (B, the pushed one) on its long axis.
     pub fn end_b(&self, world: &World) -> Vector3<f64> {
         Vector3::from(world.body_pos(self.peg)) - self.axis(world) * PEG_HALF_LENGTH
+    }
+
+    /// The axis of end B's round nose, in the peg's middle (x).
+    pub fn nose(&self, world: &World) -> Vector3<f64> {
+        Vector3::from(world.body_pos(self.peg)) - self.axis(world) * (PEG_HALF_LENGTH - NOSE_RADIUS)
     }
 }
 
@@ -152,7 +162,7 @@ impl Task for Pivoting {
         let start = [rng.random_range(0.38..0.52), rng.random_range(-0.12..0.05), rng.random_range(0.18..0.28)];
         let mut init = Init::default();
         init.positions.insert("wall".into(), [wall_x, face_y + WALL_HALF_THICKNESS, WALL_HALF_HEIGHT]);
-        init.positions.insert("peg".into(), [peg_x, face_y - PEG_HALF_LENGTH - gap, PEG_HALF_WIDTH]);
+        init.positions.insert("peg".into(), [peg_x, face_y - LEDGE_DEPTH - PEG_HALF_LENGTH - gap, PEG_HALF_WIDTH]);
         init.positions.insert("robot_start".into(), start);
         init
     }
@@ -191,34 +201,38 @@ impl Task for Pivoting {
     }
 }
 
-/// The 5 contact points on end B's face: (sideways along x, along the
-/// face's "up" direction), metres.
-pub const CONTACT_POINTS: [[f64; 2]; 5] = [[0.0, 0.0], [-0.004, -0.002], [0.004, 0.002], [0.0, -0.003], [0.0, 0.003]];
-/// The 5 action scripts: (advance along the arc per step, push depth into
-/// the peg, highest start of the final horizontal push less 0.04), metres.
+/// The 5 contact points: (sideways along x from the peg's middle, the
+/// fingertips' height below the nose's axis), metres.
+pub const CONTACT_POINTS: [[f64; 2]; 5] = [[0.0, 0.008], [-0.006, 0.006], [0.006, 0.010], [0.003, 0.012], [-0.003, 0.007]];
+/// The 5 action scripts: (how far above the nose's axis the fingers aim,
+/// so that their friction helps it up; push depth into the nose; how far
+/// the fingers back off from the leaning peg), metres.
 pub const ACTION_SCRIPTS: [[f64; 3]; 5] =
-    [[0.006, 0.006, 0.06], [0.008, 0.008, 0.07], [0.010, 0.006, 0.08], [0.008, 0.010, 0.065], [0.012, 0.008, 0.075]];
+    [[0.002, 0.010, 0.06], [0.004, 0.012, 0.05], [0.001, 0.011, 0.07], [0.003, 0.013, 0.055], [0.005, 0.010, 0.065]];
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Stage {
     /// High, behind end B.
     Above,
-    /// Down behind end B, at the contact height.
+    /// Down behind end B, at the pushing height.
     Descend,
-    /// Along the arc about end A: into B's face and up.
+    /// Horizontally (+y) against the nose, level with its axis, rising
+    /// with it as B pivots up about the ledge's edge, until the peg passes
+    /// vertical and leans on the wall.
     Push,
-    /// Horizontally (+y) against the peg's underside, now facing the
-    /// robot, until the peg stands against the wall.
-    Lean,
-    /// Off the standing peg: back and up.
-    Retreat,
+    /// Horizontally away from the leaning peg (-y), so that nothing drags it.
+    Back,
+    /// Up and clear.
+    Up,
 }
 
-/// Closed gripper pointing down; its fingers' side pushes on the peg's end
-/// face B toward end A (pinning A in the wall's corner) while sliding up the
-/// arc, so that the peg pivots about A; past 65 degrees it pushes the peg's
-/// underside horizontally, at the height it got to, until the peg stands
-/// against the wall; then it backs off.
+/// Closed gripper pointing down, its fingers opening along world y; the
+/// back of the +y finger pushes end B's round nose toward the wall, level
+/// with the nose's axis: the push passes through the axis (the nose is
+/// round), above the ledge's edge that stops end A, so it turns the peg up
+/// about that edge whatever its tilt. The fingers follow the nose up its
+/// arc, past vertical, until the peg falls onto the wall (its foot on the
+/// ledge); then they back off horizontally and rise.
 /// Every step aims from the peg's measured pose, so the push follows the peg.
 struct PivotingExpert {
     peg: usize,
@@ -228,30 +242,25 @@ struct PivotingExpert {
     fine: Waypoint,
     contact: [f64; 2],
     script: [f64; 3],
-    /// Height of the horizontal push, set when it starts.
-    lean_z: f64,
+    /// Where the backing off ends (tool position), set when it starts.
+    back_to: [f64; 3],
 }
 
-/// The point of the fingers that pushes is this far below the tool centre
-/// point (on the fingers' side, 4 mm above their tips).
-const FINGER_DROP: f64 = 0.021;
-/// The fingers' half thickness along the push (their face from the tool centre).
-const FINGER_HALF: f64 = 0.012;
+/// The fingertips are this far below the tool centre point.
+const FINGER_TIP: f64 = 0.025;
+/// The closed fingers' outer face from the tool centre, along their opening
+/// axis, which the expert turns onto world y (the push): one finger pushes
+/// with its back, and a push on it only closes the gripper further (across
+/// the push, the peg could pry the fingers apart and slip between them).
+const FINGER_HALF: f64 = 0.02;
 const HOVER: f64 = 0.12;
-/// Lowest height of the pushing point (the fingertips stay off the table).
-const MIN_PUSH_Z: f64 = 0.007;
-/// Tilt (from vertical) below which the push turns horizontal.
-const PRESS_TILT: f64 = 0.5;
-/// How far below the middle of end B's face the fingers aim.
-const LOW_ON_FACE: f64 = 0.008;
-/// How far behind end B the fingers come down.
-const STANDOFF: f64 = 0.05;
-/// Tilt (from vertical) at which the expert stops pushing and backs off:
-/// the peg stands against the wall.
-const DONE_TILT: f64 = 2.0 * std::f64::consts::PI / 180.0;
-/// Tilt (from vertical) below which the arc push gives way to the
-/// horizontal one.
-const LEAN_TILT: f64 = 0.0;
+/// Lowest height of the fingertips (they stay off the table).
+const MIN_TIP_Z: f64 = 0.004;
+/// How far behind the nose the fingers come down.
+const STANDOFF: f64 = 0.04;
+/// How far past vertical, toward the wall, the peg's top must be (the sine
+/// of the lean) before the expert lets go: it then rests on the wall.
+const LEAN_SIN: f64 = 0.03;
 
 impl PivotingExpert {
     fn new(task: &Pivoting, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Self {
@@ -259,7 +268,7 @@ impl PivotingExpert {
         let script = ACTION_SCRIPTS[((seed / 5) % 5) as usize];
         let path = Waypoint::new(0.03, noise, seed);
         let fine = Waypoint::new(0.03, ExpertNoise { std: noise.std * 0.25, offset: noise.offset }, seed ^ 0xF1E);
-        Self { peg: task.peg, stage: Stage::Above, path, fine, contact, script, lean_z: 0.0 }
+        Self { peg: task.peg, stage: Stage::Above, path, fine, contact, script, back_to: [0.0; 3] }
     }
 }
 
@@ -269,22 +278,22 @@ impl Expert for PivotingExpert {
         let ee: [f64; 3] = pose.position.into();
         let gauge = PegGauge { peg: self.peg };
         let a = gauge.axis(world);
-        // n: end B's outward face normal (from A to B), kept in the y-z plane;
-        // t: the arc's "up" direction, n turned a quarter toward +z.
-        let n = Vector3::new(0.0, -a.y, -a.z).try_normalize(1e-9).unwrap_or(-Vector3::y());
-        let t = Vector3::new(0.0, n.z, -n.y);
-        let b = gauge.end_b(world);
-        // The contact point: low on the face (near its lower edge, where the
-        // fingers lift rather than slide off the top), moved by the contact choice.
-        let point = b + Vector3::x() * self.contact[0] + t * (self.contact[1] - LOW_ON_FACE);
-        // Where the tool centre point goes for the pushing point to be at `p`.
-        let tcp_for = |p: Vector3<f64>| -> [f64; 3] { [p.x, p.y, p.z + FINGER_DROP] };
         let tilt = gauge.tilt(world);
+        let nose = gauge.nose(world);
+        let c = Vector3::from(world.body_pos(self.peg));
+        // B's side of the long axis leans toward the wall by this sine
+        // (B above A; otherwise it counts as not leaning at all).
+        let lean = if a.z < 0.0 { -a.y } else { -1.0 };
+        // The tool centre for the fingers' face to be `depth` into the
+        // nose's back (level with its axis, or `above` it), the fingertips
+        // the contact's height below the axis.
+        let x = c.x + self.contact[0];
+        let push_y = |depth: f64| nose.y - NOSE_RADIUS - FINGER_HALF + depth;
+        let tip_z = |above: f64| (nose.z - self.contact[1] + above).max(MIN_TIP_Z) + FINGER_TIP;
         let target = loop {
             match self.stage {
                 Stage::Above => {
-                    let behind = point + n * (FINGER_HALF + STANDOFF);
-                    let t = [behind.x, behind.y, HOVER];
+                    let t = [x, push_y(-STANDOFF), HOVER];
                     if dist(ee, t) < 0.01 {
                         self.stage = Stage::Descend;
                         continue;
@@ -292,8 +301,7 @@ impl Expert for PivotingExpert {
                     break t;
                 }
                 Stage::Descend => {
-                    let behind = point + n * (FINGER_HALF + STANDOFF);
-                    let t = tcp_for(behind);
+                    let t = [x, push_y(-STANDOFF), tip_z(0.0)];
                     if dist(ee, t) < 0.006 {
                         self.stage = Stage::Push;
                         continue;
@@ -301,60 +309,30 @@ impl Expert for PivotingExpert {
                     break t;
                 }
                 Stage::Push => {
-                    if tilt < LEAN_TILT {
-                        // Push on at the height the fingers are at, no lower
-                        // than the script's: leaving the peg now drops it.
-                        self.lean_z = (ee[2] - FINGER_DROP).min(self.script[2].max(0.05) + 0.04);
-                        self.stage = Stage::Lean;
+                    if lean > LEAN_SIN {
+                        self.back_to = [ee[0], ee[1] - self.script[2], ee[2]];
+                        self.stage = Stage::Back;
                         continue;
                     }
-                    // Into the face by the script's depth, and up the arc.
-                    // A pushed low on B may instead climb the wall, B staying on
-                    // the table (the peg then stands on B): push B straight on.
-                    if a.z > 0.02 {
-                        let mut p = point + n * (FINGER_HALF - self.script[1]);
-                        p.z = p.z.max(MIN_PUSH_Z);
-                        break tcp_for(p);
-                    }
-                    // Near upright, the fingers sit on B's corner: push them
-                    // straight toward the wall (the arc would roll the peg
-                    // over its side).
-                    if tilt < PRESS_TILT {
-                        break [b.x + self.contact[0], ee[1] + 2.0 * self.script[0], ee[2]];
-                    }
-                    let p = point + n * (FINGER_HALF - self.script[1]) + t * self.script[0];
-                    break tcp_for(p);
+                    break [x, push_y(self.script[1]), tip_z(self.script[0])];
                 }
-                Stage::Lean => {
-                    if tilt < DONE_TILT {
-                        self.stage = Stage::Retreat;
+                Stage::Back => {
+                    if dist(ee, self.back_to) < 0.01 {
+                        self.stage = Stage::Up;
                         continue;
                     }
-                    // The underside (local -z) plane's y at the push height,
-                    // in the peg's middle (x); the fingers press into it.
-                    let c = Vector3::from(world.body_pos(self.peg));
-                    let m = world.body_rotation(self.peg) * -Vector3::z();
-                    let z = self.lean_z;
-                    let y = if m.y < -0.2 { c.y + (PEG_HALF_WIDTH - (z - c.z) * m.z) / m.y } else { b.y };
-                    let p = Vector3::new(c.x + self.contact[0], y - FINGER_HALF + self.script[1], z);
-                    break tcp_for(p);
+                    break self.back_to;
                 }
-                Stage::Retreat => {
-                    // Straight up off the peg (which falls flush against the
-                    // wall), then back toward -y.
-                    let peg = Vector3::from(world.body_pos(self.peg));
-                    let clear = peg.z + PEG_HALF_LENGTH + 0.05;
-                    if ee[2] < clear - 0.01 {
-                        break [ee[0], ee[1], clear];
-                    }
-                    break [peg.x, peg.y - 0.1, clear];
-                }
+                Stage::Up => break [self.back_to[0], self.back_to[1], HOVER + 0.1],
             }
         };
-        tracing::debug!(stage = ?self.stage, ?ee, b = ?[b.x, b.y, b.z], tilt, "pivoting expert");
-        let rot = Some((ur5_start_rotation(), pose.rotation));
+        tracing::debug!(stage = ?self.stage, ?ee, b = ?[nose.x, nose.y, nose.z], tilt, lean, touch = robot.touched_bodies(world).contains(&self.peg), open = robot.gripper_opening(world), "pivoting expert");
+        // Pointing down, the fingers opening along world y (the start's
+        // rotation turned a quarter about z).
+        let want = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let rot = Some((want, pose.rotation));
         // In contact, a quarter of the noise: a jolt could knock the fingers off.
-        let path = if matches!(self.stage, Stage::Push | Stage::Lean) { &mut self.fine } else { &mut self.path };
+        let path = if self.stage == Stage::Push { &mut self.fine } else { &mut self.path };
         let command = path.toward(ee, target, true, rot);
         robot.action_for(&command)
     }
