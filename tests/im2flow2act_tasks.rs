@@ -240,3 +240,30 @@ fn peg_tilt_is_measured_from_the_vertical_on_hand_set_poses() {
     place_peg(&mut env, [0.5, 0.1, 0.07], std::f64::consts::FRAC_PI_2);
     assert!(!env.phase().success, "upright for an instant is not yet standing");
 }
+
+#[test]
+fn the_pivoting_expert_stands_the_peg_against_the_wall_without_grasping_it() {
+    // As `genflow envs check` runs it: a seeded reset, the expert with the
+    // collection noise, until the episode ends.
+    let mut env = Env::new("pivoting", RobotKind::Ur5).unwrap();
+    let gauge = genflow::tasks::pivoting::PegGauge::new(env.world()).unwrap();
+    let seed = 0;
+    let start = env.reset(seed).unwrap();
+    assert!(!start.subgoal && !start.success, "nothing touches the lying peg at the start");
+    let mut expert = env.expert(ExpertNoise::COLLECT, seed);
+    let mut touched = 0;
+    let info = loop {
+        let a = env.expert_action(expert.as_mut());
+        let info = env.step(&a).unwrap();
+        touched += info.phase.subgoal as usize;
+        if info.done {
+            break info;
+        }
+    };
+    let tilt = gauge.tilt(env.world()).to_degrees();
+    eprintln!("pivoting on ur5, seed {seed}: {} steps, {touched} of them in contact, tilt {tilt:.1} deg", env.steps());
+    assert!(info.phase.success, "seed {seed}: no success in {} steps (tilt {tilt:.1} deg)", env.steps());
+    assert!(tilt <= 10.0, "standing means within 10 degrees of vertical, got {tilt}");
+    assert!(touched >= 5, "the contact sub-goal holds while the fingers push the peg ({touched} steps)");
+    assert!(!info.phase.subgoal, "the fingers have let go of the standing peg");
+}

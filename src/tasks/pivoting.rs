@@ -1,12 +1,22 @@
 //! Pivoting (genflow's own, the paper's UR5 task): pivot the peg against
 //! the wall to stand it up, by contact only (no grasp).
 //!
-//! Scene: a wall whose face looks toward -y, and a 0.14 m peg (0.04 m wide
-//! in x, 0.03 m thick) lying on the table along y, its far end (A) against the
-//! wall. Ranges (genflow's): wall x in [0.45, 0.60], its face at y in
+//! Scene: a wall whose face looks toward -y, with a low ledge at its foot
+//! (8 mm tall, reaching 32 mm out), and a 0.14 m peg (0.04 m wide in x,
+//! 0.03 m thick) lying on the table along y, its far end (A, a flat foot
+//! with a weight inside) against the ledge's front, its near end (B) a
+//! round nose. Ranges (genflow's): wall x in [0.45, 0.60], its face at y in
 //! [0.16, 0.26]; the peg's x within 0.04 of the wall's, end A 0 to 0.01 m
-//! from the face; the robot starts at a varied tool position, x in
+//! from the ledge; the robot starts at a varied tool position, x in
 //! [0.38, 0.52], y in [-0.12, 0.05], z in [0.18, 0.28] (`robot_start`).
+//!
+//! Why this shape: with end A in the wall's corner (the first try) the peg
+//! cannot stand, as its foot, 0.03 m thick, would have to slide back from
+//! the wall while the push holds it there; on a bare table end A slides.
+//! The ledge stops end A and the peg turns about the ledge's edge; pushed
+//! level with the nose's axis (above that edge), the push always turns it
+//! up, and the standing peg's foot sits on the ledge, its top resting on
+//! the wall a few degrees past vertical.
 //!
 //! Success: the peg's long axis within 10 degrees of vertical, held for
 //! 5 control steps (0.5 s of simulated time) in a row, with the gripper not
@@ -220,6 +230,8 @@ enum Stage {
     /// with it as B pivots up about the ledge's edge, until the peg passes
     /// vertical and leans on the wall.
     Push,
+    /// At the nose, not pushing, while the peg comes to rest on the wall.
+    Settle,
     /// Horizontally away from the leaning peg (-y), so that nothing drags it.
     Back,
     /// Up and clear.
@@ -244,6 +256,8 @@ struct PivotingExpert {
     script: [f64; 3],
     /// Where the backing off ends (tool position), set when it starts.
     back_to: [f64; 3],
+    /// Steps spent in [`Stage::Settle`].
+    settled: usize,
 }
 
 /// The fingertips are this far below the tool centre point.
@@ -261,6 +275,11 @@ const STANDOFF: f64 = 0.04;
 /// How far past vertical, toward the wall, the peg's top must be (the sine
 /// of the lean) before the expert lets go: it then rests on the wall.
 const LEAN_SIN: f64 = 0.03;
+/// Control steps the fingers stay at the nose once the peg leans on the wall.
+const SETTLE_STEPS: usize = 2;
+/// Backing off, a peg that falls back from the wall to within this tilt of
+/// vertical is pushed up again (further down, it lies on the table).
+const REPUSH_TILT: f64 = 1.0;
 
 impl PivotingExpert {
     fn new(task: &Pivoting, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Self {
@@ -268,7 +287,7 @@ impl PivotingExpert {
         let script = ACTION_SCRIPTS[((seed / 5) % 5) as usize];
         let path = Waypoint::new(0.03, noise, seed);
         let fine = Waypoint::new(0.03, ExpertNoise { std: noise.std * 0.25, offset: noise.offset }, seed ^ 0xF1E);
-        Self { peg: task.peg, stage: Stage::Above, path, fine, contact, script, back_to: [0.0; 3] }
+        Self { peg: task.peg, stage: Stage::Above, path, fine, contact, script, back_to: [0.0; 3], settled: 0 }
     }
 }
 
@@ -310,13 +329,35 @@ impl Expert for PivotingExpert {
                 }
                 Stage::Push => {
                     if lean > LEAN_SIN {
-                        self.back_to = [ee[0], ee[1] - self.script[2], ee[2]];
-                        self.stage = Stage::Back;
+                        self.settled = 0;
+                        self.stage = Stage::Settle;
                         continue;
                     }
                     break [x, push_y(self.script[1]), tip_z(self.script[0])];
                 }
+                Stage::Settle => {
+                    // Still against the nose, pressing no more: the peg
+                    // swings onto the wall and comes to rest before the
+                    // fingers leave it (leaving it swinging, it can bounce
+                    // back off the wall).
+                    if lean <= LEAN_SIN {
+                        self.stage = Stage::Push;
+                        continue;
+                    }
+                    self.settled += 1;
+                    if self.settled > SETTLE_STEPS {
+                        self.back_to = [ee[0], ee[1] - self.script[2], ee[2]];
+                        self.stage = Stage::Back;
+                        continue;
+                    }
+                    break [x, push_y(0.0), tip_z(0.0)];
+                }
                 Stage::Back => {
+                    // Fallen back off the wall: push it up again.
+                    if lean < 0.0 && tilt < REPUSH_TILT {
+                        self.stage = Stage::Push;
+                        continue;
+                    }
                     if dist(ee, self.back_to) < 0.01 {
                         self.stage = Stage::Up;
                         continue;
@@ -332,7 +373,7 @@ impl Expert for PivotingExpert {
         let want = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
         let rot = Some((want, pose.rotation));
         // In contact, a quarter of the noise: a jolt could knock the fingers off.
-        let path = if self.stage == Stage::Push { &mut self.fine } else { &mut self.path };
+        let path = if matches!(self.stage, Stage::Push | Stage::Settle) { &mut self.fine } else { &mut self.path };
         let command = path.toward(ee, target, true, rot);
         robot.action_for(&command)
     }
