@@ -162,6 +162,9 @@ enum Command {
         /// Causal sliding windows (each frame sees only the past).
         #[arg(long)]
         online: bool,
+        /// Frames between windows (default: the model's; 1: no online lag).
+        #[arg(long)]
+        stride: Option<usize>,
         #[arg(long, value_enum, default_value = "flex")]
         device: genflow::nn::ComputeDevice,
         #[command(flatten)]
@@ -330,6 +333,9 @@ enum EvalCommand {
         /// Causal sliding windows, reading each frame's estimate when it arrives.
         #[arg(long)]
         online: bool,
+        /// Frames between windows (default: the model's; 1: no online lag).
+        #[arg(long)]
+        stride: Option<usize>,
         #[arg(long, value_enum, default_value = "flex")]
         device: genflow::nn::ComputeDevice,
     },
@@ -493,11 +499,11 @@ fn run(cli: Cli) -> Result<()> {
             let cfg = Config::load(common.config.as_deref())?;
             commands::tracker::train_tracker(&cfg.tracker, &dataset, &out, device, seed.unwrap_or(cfg.seed), common.json)
         }
-        Command::Track { checkpoint, video, queries, out, online, device, common } => {
-            commands::tracker::track(&checkpoint, &video, &queries, &out, online, device, common.json)
+        Command::Track { checkpoint, video, queries, out, online, stride, device, common } => {
+            commands::tracker::track(&checkpoint, &video, &queries, &out, online, stride, device, common.json)
         }
-        Command::Eval { command: Some(EvalCommand::Tracker { checkpoint, dataset, frame_step, online, device }), common, .. } => {
-            commands::tracker::eval_tracker(&checkpoint, &dataset, frame_step, online, device, common.json)
+        Command::Eval { command: Some(EvalCommand::Tracker { checkpoint, dataset, frame_step, online, stride, device }), common, .. } => {
+            commands::tracker::eval_tracker(&checkpoint, &dataset, frame_step, online, stride, device, common.json)
         }
         Command::Eval { command: Some(EvalCommand::Flow { checkpoint, dataset, seed, device }), common, .. } => {
             commands::flow::eval(&checkpoint, &dataset, seed, device, common.json).map(|_| ())

@@ -62,6 +62,8 @@ struct EvalSummary {
     points: usize,
     frame_step: usize,
     online: bool,
+    /// Frames between windows (the model's own unless overridden).
+    stride: usize,
     /// The first episode's frames with the true (white rings) and learned (dots) tracks.
     gif: String,
     learned: TapVidMetrics,
@@ -72,7 +74,7 @@ struct EvalSummary {
 /// TAP-Vid metrics of the learned tracker on held-out episodes (or every
 /// episode of a dataset it did not train on), beside zero motion. Queries:
 /// each episode's filtered object points in its first frame.
-pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online: bool, device: ComputeDevice, json: bool) -> Result<()> {
+pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online: bool, stride: Option<usize>, device: ComputeDevice, json: bool) -> Result<()> {
     if frame_step == 0 {
         bail!("--frame-step: expected at least 1");
     }
@@ -88,7 +90,7 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
     if episodes.is_empty() {
         bail!("{}: no episodes to evaluate (the run held none out of its own dataset)", dataset.display());
     }
-    let m = &run.config.model;
+    let m = &with_stride(&run, stride)?;
     let (mut learned, mut zero) = (TapVidCounts::default(), TapVidCounts::default());
     let (mut frames_tracked, mut seconds, mut points) = (0usize, 0.0f64, 0usize);
     let bar = super::progress(episodes.len() as u64, "eval tracker");
@@ -134,6 +136,7 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
         points,
         frame_step,
         online,
+        stride: m.stride,
         gif: gif.display().to_string(),
         learned: learned.metrics(),
         zero_motion: zero.metrics(),
@@ -142,7 +145,7 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
     emit(&s, json, |s| {
         let row = |name: &str, m: &TapVidMetrics| format!("  {name:<12} delta_avg {:>5.1}  OA {:>5.1}  AJ {:>5.1}  (delta at 1/2/4/8/16 px@256: {})", m.delta_avg, m.occlusion_accuracy, m.average_jaccard, m.delta.iter().map(|d| format!("{d:.0}")).collect::<Vec<_>>().join("/"));
         format!(
-            "tracker {} on {} ({} episodes: {}, {} points, every {} frame(s), {}; {:.1} frames/s; {}):\n{}\n{}",
+            "tracker {} on {} ({} episodes: {}, {} points, every {} frame(s), {}, window stride {}; {:.1} frames/s; {}):\n{}\n{}",
             s.checkpoint,
             s.dataset,
             s.episodes,
@@ -150,12 +153,26 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
             s.points,
             s.frame_step,
             if s.online { "online" } else { "offline" },
+            s.stride,
             s.frames_per_s,
             s.gif,
             row("learned", &s.learned),
             row("zero motion", &s.zero_motion)
         )
     })
+}
+
+/// The run's model config with the window stride overridden (`--stride`:
+/// 1 runs a window at every frame, so online tracks have no lag).
+fn with_stride(run: &TrackerRun, stride: Option<usize>) -> Result<crate::tracker::TrackerModelConfig> {
+    let mut m = run.config.model.clone();
+    if let Some(s) = stride {
+        if s == 0 || s >= m.window {
+            bail!("--stride: expected 1..{} (below the window of {} frames), got {s}", m.window, m.window);
+        }
+        m.stride = s;
+    }
+    Ok(m)
 }
 
 /// A video as RGB frames of one size: a folder of PNG frames (sorted by
@@ -230,7 +247,7 @@ struct TrackSummary {
 /// visible), or a GIF with the tracks drawn when `out` ends in .gif.
 /// Frames are scaled so that their longer side is the tracker's training
 /// size, and positions scaled back.
-pub fn track(checkpoint: &Path, video: &Path, queries: &Path, out: &Path, online: bool, device: ComputeDevice, json: bool) -> Result<()> {
+pub fn track(checkpoint: &Path, video: &Path, queries: &Path, out: &Path, online: bool, stride: Option<usize>, device: ComputeDevice, json: bool) -> Result<()> {
     let run = TrackerRun::open(checkpoint)?;
     let dev = crate::nn::device(device, 0)?;
     let net = run.load(&dev)?;
@@ -251,7 +268,7 @@ pub fn track(checkpoint: &Path, video: &Path, queries: &Path, out: &Path, online
     };
     let (kx, ky) = (sw as f32 / w as f32, sh as f32 / h as f32);
     let sq: Vec<Query> = qs.iter().map(|q| Query { frame: q.frame, xy: [q.xy[0] * kx, q.xy[1] * ky] }).collect();
-    let m = &run.config.model;
+    let m = &with_stride(&run, stride)?;
     let t0 = Instant::now();
     let refs: Vec<&[u8]> = scaled.iter().map(|f| f.as_slice()).collect();
     let tracks = if online {
@@ -341,7 +358,8 @@ struct BenchRow {
     frames_per_s: f64,
 }
 
-/// Frames/s online and offline at 128 and 256 px for 128 points. The
+/// Frames/s offline, online (the model's stride) and online with a window
+/// at every frame (what RL runs), at 128 and 256 px for 128 points. The
 /// weights do not change the cost, so an untrained net of the config's
 /// size runs on a synthetic video (a textured square moving across noise).
 pub fn bench(cfg: &TrackerConfig, frames: usize, json: bool) -> Result<()> {
@@ -356,15 +374,17 @@ pub fn bench(cfg: &TrackerConfig, frames: usize, json: bool) -> Result<()> {
         let t0 = Instant::now();
         let _ = track_offline(&net, m.window, m.stride, &refs, size, size, queries.clone(), &dev);
         rows.push(BenchRow { size, mode: "offline", points: 128, frames_per_s: frames as f64 / t0.elapsed().as_secs_f64() });
-        let t0 = Instant::now();
-        let mut tr = OnlineTracks::new(m.window, m.stride, queries);
-        for f in &refs {
-            tr.push_frame(&net, f, size, size, &dev);
+        for (mode, stride) in [("online", m.stride), ("online, stride 1", 1)] {
+            let t0 = Instant::now();
+            let mut tr = OnlineTracks::new(m.window, stride, queries.clone());
+            for f in &refs {
+                tr.push_frame(&net, f, size, size, &dev);
+            }
+            rows.push(BenchRow { size, mode, points: 128, frames_per_s: frames as f64 / t0.elapsed().as_secs_f64() });
         }
-        rows.push(BenchRow { size, mode: "online", points: 128, frames_per_s: frames as f64 / t0.elapsed().as_secs_f64() });
     }
     emit(&rows, json, |rows| {
-        let lines: Vec<String> = rows.iter().map(|r| format!("  {:>4} px  {:<8} {} points  {:>7.1} frames/s", r.size, r.mode, r.points, r.frames_per_s)).collect();
+        let lines: Vec<String> = rows.iter().map(|r| format!("  {:>4} px  {:<17} {} points  {:>7.1} frames/s", r.size, r.mode, r.points, r.frames_per_s)).collect();
         format!("tracker (window {}, stride {}, {} iterations), {frames} frames:\n{}", m.window, m.stride, m.iterations, lines.join("\n"))
     })
 }

@@ -1,7 +1,8 @@
-//! The learned tracker behind the `PointTracker` trait, for `collect` and
-//! RL: frames are pushed as they come (online windows, so it never looks
-//! ahead). A frame that no window has reached yet reports the latest
-//! estimate before it; `tracker.model.stride` sets that lag.
+//! The learned tracker behind the `PointTracker` trait, for RL: frames are
+//! pushed as they come and a window ending on the newest frame runs at
+//! every frame (online windows at stride 1), so it never looks ahead and
+//! never lags. `track_video` (for `collect`) runs offline at the model's
+//! own stride.
 
 use anyhow::{bail, Result};
 use burn::tensor::Device;
@@ -30,6 +31,13 @@ impl LearnedTracker {
         Ok(Self { net, window: m.window, stride: m.stride, size: run.state.size, device: device.clone(), tracks: None })
     }
 
+    /// Windows at every frame for the online `PointTracker` use.
+    const ONLINE_STRIDE: usize = 1;
+
+    fn online_stride(&self) -> usize {
+        Self::ONLINE_STRIDE.min(self.window - 1).max(1)
+    }
+
     /// The image size it was trained at.
     pub fn size(&self) -> usize {
         self.size
@@ -55,7 +63,7 @@ impl PointTracker for LearnedTracker {
             bail!("the learned tracker was trained on {} px frames, got {}x{}", self.size, first.frame.width, first.frame.height);
         }
         let qs = queries.iter().map(|&xy| Query { frame: 0, xy }).collect();
-        self.tracks = Some(OnlineTracks::new(self.window, self.stride, qs));
+        self.tracks = Some(OnlineTracks::new(self.window, self.online_stride(), qs));
         self.push(&first.frame.rgb, first.frame.width, first.frame.height)
     }
 
