@@ -64,7 +64,7 @@ struct EvalSummary {
     online: bool,
     /// Frames between windows (the model's own unless overridden).
     stride: usize,
-    /// The first episode's frames with the true (white rings) and learned (dots) tracks.
+    /// The first episode's frames with the true (white rings) and learned (dots) tracks (and a .png of five of them).
     gif: String,
     learned: TapVidMetrics,
     zero_motion: TapVidMetrics,
@@ -347,7 +347,18 @@ fn write_comparison_gif(out: &Path, frames: &[Vec<u8>], size: usize, truth: &[Ve
         }
         out_frames.push(img.into_raw());
     }
-    crate::io::write_gif(out, &out_frames, side as usize, side as usize, 15.0)
+    crate::io::write_gif(out, &out_frames, side as usize, side as usize, 15.0)?;
+    // Five frames side by side, first to last, as a PNG beside the GIF.
+    let picks: Vec<usize> = (0..5).map(|k| k * (out_frames.len() - 1) / 4).collect();
+    let mut strip = RgbImage::new(side * 5, side);
+    for (k, &t) in picks.iter().enumerate() {
+        let img = RgbImage::from_raw(side, side, out_frames[t].clone()).expect("a frame of its own size");
+        image::imageops::replace(&mut strip, &img, (k as u32 * side) as i64, 0);
+    }
+    let png = out.with_extension("png");
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    strip.write_to(&mut bytes, image::ImageFormat::Png).context("encoding the PNG strip")?;
+    crate::io::write_atomic(&png, bytes.get_ref())
 }
 
 #[derive(Serialize)]
