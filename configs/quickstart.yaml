@@ -26,6 +26,7 @@ collect:
   workers: 2
   tracker: oracle
   shadows: true
+  appearance: {colour: 0.0, light: 0.0}   # per-episode colour and light changes (e.g. 0.3; for tracker training data)
 flow:
   model:
     autoencoder:

@@ -88,6 +88,11 @@ impl Config {
     /// Checks the `collect` section (also after command-line overrides).
     pub fn validate_collect(&self) -> Result<()> {
         let c = &self.collect;
+        for (key, v) in [("collect.appearance.colour", c.appearance.colour), ("collect.appearance.light", c.appearance.light)] {
+            if !(0.0..1.0).contains(&v) {
+                return Err(anyhow!("{key}: expected a fraction in 0..1 (0: as authored), got {v}"));
+            }
+        }
         for t in &c.tasks {
             if t != "all" && crate::tasks::find(t).is_none() {
                 let known: Vec<_> = crate::tasks::registry().iter().map(|t| t.name).collect();

@@ -190,6 +190,21 @@ fn train_evaluate_track_and_collect_with_a_tiny_tracker() {
     let err = fails(&["train-rl", "--config", c, "--robot", "sphere", "--reward", "sparse", "--obs", "state", "--frames", "120", "--tracker", "learned", "--out", dir.join("rl2").to_str().unwrap()]);
     assert!(err.contains("tracker_checkpoint"), "{err}");
 
+    // Appearance randomisation changes the pictures, not the physics or the tracks.
+    let varied = dir.join("varied");
+    let text = std::fs::read_to_string(&one).unwrap().replace("appearance: {colour: 0.0, light: 0.0}", "appearance: {colour: 0.3, light: 0.3}");
+    let vy = dir.join("varied.yaml");
+    std::fs::write(&vy, text).unwrap();
+    ok(&["collect", "--config", vy.to_str().unwrap(), "--out", varied.to_str().unwrap(), "--keep", "all"]);
+    let plain = genflow::data::EpisodeArrays::load(&data.join("episodes/pick-n-place_sphere_00000.npz")).unwrap();
+    let other = genflow::data::EpisodeArrays::load(&varied.join("episodes/pick-n-place_sphere_00000.npz")).unwrap();
+    assert_ne!(plain.first_frame, other.first_frame, "the colours changed");
+    assert_eq!(plain.tracks, other.tracks, "the same oracle tracks");
+    assert_eq!(plain.actions, other.actions, "the same rollout");
+    std::fs::write(&vy, std::fs::read_to_string(&one).unwrap().replace("appearance: {colour: 0.0, light: 0.0}", "appearance: {colour: 1.5, light: 0.0}")).unwrap();
+    let err = fails(&["collect", "--config", vy.to_str().unwrap(), "--out", dir.join("v2").to_str().unwrap()]);
+    assert!(err.contains("collect.appearance.colour"), "{err}");
+
     // Bad input: clear errors that name the file or the key.
     let bad = dir.join("bad.csv");
     std::fs::write(&bad, "0,12\n").unwrap();

@@ -22,6 +22,7 @@ use crate::flow::FilterConfig;
 use crate::robots::RobotKind;
 use crate::sim::Renderer;
 use crate::tasks::{self, ExpertNoise};
+use crate::sim::AuthoredLook;
 use crate::tracker::{LearnedTracker, TrackerKind};
 
 /// Which episodes go into the dataset.
@@ -78,6 +79,10 @@ pub struct CollectConfig {
     /// A train-rl run, for `policy: checkpoint` (its task and robot only).
     #[serde(default)]
     pub policy_checkpoint: Option<PathBuf>,
+    /// Seeded colour and light changes per episode (appearance randomisation
+    /// for tracker training data; zero: the scenes as authored).
+    #[serde(default)]
+    pub appearance: crate::sim::Appearance,
     /// Render shadows (realistic light; about half the software render speed).
     pub shadows: bool,
 }
@@ -206,7 +211,7 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| {
-                let mut envs: HashMap<(&'static str, RobotKind), (Env, Renderer)> = HashMap::new();
+                let mut envs: HashMap<(&'static str, RobotKind), (Env, Renderer, AuthoredLook)> = HashMap::new();
                 let mut learned: Option<LearnedTracker> = None;
                 let mut policy: Option<crate::commands::rl::Policy> = None;
                 loop {
@@ -221,7 +226,8 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
                             let env = Env::new(job.task, job.robot)?;
                             let mut renderer = env.renderer(cfg.size)?;
                             renderer.set_shadows(cfg.shadows);
-                            envs.insert((job.task, job.robot), (env, renderer));
+                            let look = AuthoredLook::of(env.world());
+                            envs.insert((job.task, job.robot), (env, renderer, look));
                         }
                         if cfg.tracker == TrackerKind::Learned && learned.is_none() {
                             let dir = cfg.tracker_checkpoint.as_ref().expect("checked above");
@@ -231,9 +237,18 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
                             let dir = cfg.policy_checkpoint.as_ref().expect("checked above");
                             policy = Some(crate::commands::rl::load_policy(dir, crate::nn::ComputeDevice::Flex, None)?);
                         }
-                        let (env, renderer) = envs.get_mut(&(job.task, job.robot)).expect("inserted above");
+                        let (env, renderer, look) = envs.get_mut(&(job.task, job.robot)).expect("inserted above");
+                        let randomise = cfg.appearance != crate::sim::Appearance::default();
+                        if randomise {
+                            look.apply(env.world_mut(), &cfg.appearance, job.seed);
+                        }
                         let driver = match policy.as_mut() {
-                            Some(p) => Driver::Policy(p),
+                            Some(p) => {
+                                if randomise {
+                                    look.apply(p.env.env.world_mut(), &cfg.appearance, job.seed);
+                                }
+                                Driver::Policy(p)
+                            }
                             None => Driver::Expert(noise),
                         };
                         let (record, rendered) = write_episode(env, renderer, job, cfg, driver, learned.as_ref(), &episodes_dir)?;
