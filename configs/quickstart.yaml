@@ -26,7 +26,7 @@ collect:
   workers: 2
   tracker: oracle
   shadows: true
-  appearance: {colour: 0.0, light: 0.0}   # per-episode colour and light changes (e.g. 0.3; for tracker training data)
+  appearance: {colour: 0.0, light: 0.0, camera: 0.0}   # per-episode colour, light and camera (m) changes, e.g. 0.3, 0.3, 0.01 for tracker training data
 flow:
   model:
     autoencoder:

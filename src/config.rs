@@ -93,6 +93,9 @@ impl Config {
                 return Err(anyhow!("{key}: expected a fraction in 0..1 (0: as authored), got {v}"));
             }
         }
+        if !(0.0..=0.1).contains(&c.appearance.camera) {
+            return Err(anyhow!("collect.appearance.camera: expected 0..=0.1 metres, got {}", c.appearance.camera));
+        }
         for t in &c.tasks {
             if t != "all" && crate::tasks::find(t).is_none() {
                 let known: Vec<_> = crate::tasks::registry().iter().map(|t| t.name).collect();

@@ -192,7 +192,7 @@ fn train_evaluate_track_and_collect_with_a_tiny_tracker() {
 
     // Appearance randomisation changes the pictures, not the physics or the tracks.
     let varied = dir.join("varied");
-    let text = std::fs::read_to_string(&one).unwrap().replace("appearance: {colour: 0.0, light: 0.0}", "appearance: {colour: 0.3, light: 0.3}");
+    let text = std::fs::read_to_string(&one).unwrap().replace("appearance: {colour: 0.0, light: 0.0, camera: 0.0}", "appearance: {colour: 0.3, light: 0.3, camera: 0.0}");
     let vy = dir.join("varied.yaml");
     std::fs::write(&vy, text).unwrap();
     ok(&["collect", "--config", vy.to_str().unwrap(), "--out", varied.to_str().unwrap(), "--keep", "all"]);
@@ -201,9 +201,17 @@ fn train_evaluate_track_and_collect_with_a_tiny_tracker() {
     assert_ne!(plain.first_frame, other.first_frame, "the colours changed");
     assert_eq!(plain.tracks, other.tracks, "the same oracle tracks");
     assert_eq!(plain.actions, other.actions, "the same rollout");
-    std::fs::write(&vy, std::fs::read_to_string(&one).unwrap().replace("appearance: {colour: 0.0, light: 0.0}", "appearance: {colour: 1.5, light: 0.0}")).unwrap();
+    std::fs::write(&vy, std::fs::read_to_string(&one).unwrap().replace("appearance: {colour: 0.0, light: 0.0, camera: 0.0}", "appearance: {colour: 1.5, light: 0.0, camera: 0.0}")).unwrap();
     let err = fails(&["collect", "--config", vy.to_str().unwrap(), "--out", dir.join("v2").to_str().unwrap()]);
     assert!(err.contains("collect.appearance.colour"), "{err}");
+    // A moved camera moves the pictures and the projected tracks, not the rollout.
+    let moved = dir.join("moved");
+    std::fs::write(&vy, std::fs::read_to_string(&one).unwrap().replace("appearance: {colour: 0.0, light: 0.0, camera: 0.0}", "appearance: {colour: 0.0, light: 0.0, camera: 0.02}")).unwrap();
+    ok(&["collect", "--config", vy.to_str().unwrap(), "--out", moved.to_str().unwrap(), "--keep", "all"]);
+    let m = genflow::data::EpisodeArrays::load(&moved.join("episodes/pick-n-place_sphere_00000.npz")).unwrap();
+    assert_eq!(plain.actions, m.actions, "the same rollout");
+    assert_ne!(plain.extrinsics, m.extrinsics, "the camera moved");
+    assert_ne!(plain.tracks, m.tracks, "and the oracle projects through it");
 
     // Bad input: clear errors that name the file or the key.
     let bad = dir.join("bad.csv");

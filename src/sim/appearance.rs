@@ -1,7 +1,8 @@
 //! Seeded appearance randomisation for tracker training data: every geom's
-//! and material's colour scaled per channel, and every light's brightness
-//! scaled. Only rendering changes; physics, segmentation and the oracle's
-//! tracks stay as they are.
+//! and material's colour (textures included, which materials tint) scaled
+//! per channel, every light's brightness scaled, and every camera moved by
+//! a small offset. Only rendering changes; physics and segmentation stay as
+//! they are, and the oracle projects through the moved camera.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -17,6 +18,9 @@ pub struct Appearance {
     pub colour: f32,
     /// Largest change of each light's brightness, as a fraction.
     pub light: f32,
+    /// Largest camera offset along each axis, metres.
+    #[serde(default)]
+    pub camera: f64,
 }
 
 /// The authored colours, kept so that every episode starts from them.
@@ -25,12 +29,13 @@ pub struct AuthoredLook {
     geom_rgba: Vec<[f32; 4]>,
     mat_rgba: Vec<[f32; 4]>,
     light_diffuse: Vec<[f32; 3]>,
+    cam_pos: Vec<[f64; 3]>,
 }
 
 impl AuthoredLook {
     pub fn of(world: &World) -> Self {
         let m = world.model();
-        Self { geom_rgba: m.geom_rgba().to_vec(), mat_rgba: m.mat_rgba().to_vec(), light_diffuse: m.light_diffuse().to_vec() }
+        Self { geom_rgba: m.geom_rgba().to_vec(), mat_rgba: m.mat_rgba().to_vec(), light_diffuse: m.light_diffuse().to_vec(), cam_pos: m.cam_pos().to_vec() }
     }
 
     /// Sets the authored colours changed by one draw from `seed`.
@@ -43,7 +48,8 @@ impl AuthoredLook {
             let k = scale(a.light, &mut rng);
             [(c[0] * k).max(0.0), (c[1] * k).max(0.0), (c[2] * k).max(0.0)]
         }).collect();
-        world.set_look(&geoms, &mats, &lights);
+        let cams: Vec<[f64; 3]> = self.cam_pos.iter().map(|p| if a.camera > 0.0 { std::array::from_fn(|k| p[k] + rng.random_range(-a.camera..a.camera)) } else { *p }).collect();
+        world.set_look(&geoms, &mats, &lights, &cams);
     }
 }
 
@@ -62,7 +68,7 @@ mod tests {
         let mut w = World::from_xml_string(XML, "appearance test").unwrap();
         let look = AuthoredLook::of(&w);
         let before = w.save_state();
-        let a = Appearance { colour: 0.3, light: 0.5 };
+        let a = Appearance { colour: 0.3, light: 0.5, camera: 0.0 };
         look.apply(&mut w, &a, 7);
         let (g1, m1, l1) = (w.model().geom_rgba().to_vec(), w.model().mat_rgba().to_vec(), w.model().light_diffuse().to_vec());
         assert_ne!(g1[1], [0.8, 0.2, 0.2, 1.0], "the box's colour changed");

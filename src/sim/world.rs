@@ -71,15 +71,17 @@ impl World {
         // SAFETY: only values change, never sizes or addresses.
         unsafe { &mut self.data.model_mut().eq_data_mut()[eq][..] }
     }
-    /// Sets every geom's and material's colour and every light's diffuse
-    /// colour (rendering only; see `appearance.rs`).
-    pub fn set_look(&mut self, geoms: &[[f32; 4]], materials: &[[f32; 4]], lights: &[[f32; 3]]) {
+    /// Sets every geom's and material's colour, every light's diffuse
+    /// colour and every camera's position (rendering only; see
+    /// `appearance.rs`; call `forward` before rendering).
+    pub fn set_look(&mut self, geoms: &[[f32; 4]], materials: &[[f32; 4]], lights: &[[f32; 3]], cameras: &[[f64; 3]]) {
         // SAFETY: only values change, never sizes or addresses; the slices
         // come from this model's own arrays.
         let m = unsafe { self.data.model_mut() };
         m.geom_rgba_mut().copy_from_slice(geoms);
         m.mat_rgba_mut().copy_from_slice(materials);
         m.light_diffuse_mut().copy_from_slice(lights);
+        m.cam_pos_mut().copy_from_slice(cameras);
     }
     pub fn timestep(&self) -> f64 {
         self.model().ffi().opt.timestep
