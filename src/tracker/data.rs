@@ -179,3 +179,56 @@ fn jitter(mut frames: Vec<f32>, size: usize, a: &AugmentConfig, rng: &mut ChaCha
 pub fn truth_of(ep: &TrackingEpisode, points: &[usize], from: usize, step: usize) -> Vec<Vec<TrackPoint>> {
     (from..ep.frames_len()).step_by(step).map(|t| points.iter().map(|&k| ep.tracks[t][k]).collect()).collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// 30 frames of 16 px; 4 grid points moving 0.5 px a frame to the right,
+    /// point 3 hidden in frames 10..20, point 2 the object's.
+    fn episode() -> TrackingEpisode {
+        let size = 16;
+        let tracks = (0..30)
+            .map(|t| (0..4).map(|k| TrackPoint { u: 2.0 + 3.0 * k as f32 + 0.25 * t as f32, v: 8.0, visible: !(k == 3 && (10..20).contains(&t)) }).collect())
+            .collect();
+        TrackingEpisode { size, frames: (0..30 * size * size * 3).map(|i| (i % 251) as u8).collect(), tracks, object_points: vec![2], name: "test".into() }
+    }
+
+    #[test]
+    fn clips_start_at_the_query_or_from_noisy_truth_and_hold_only_the_query_frame() {
+        let cfg = crate::config::Config::quickstart().tracker;
+        let (s, known) = (cfg.model.window, cfg.model.window - cfg.model.stride);
+        let ep = episode();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut firsts, mut laters) = (0, 0);
+        for _ in 0..200 {
+            let Some(c) = sample_clip(&ep, &cfg, &mut rng) else { continue };
+            assert_eq!(c.frames.len(), (s + 1) * 3 * 16 * 16, "the query frame, then the window");
+            assert_eq!(c.truth.len(), cfg.points * s);
+            assert!(c.frames.iter().all(|x| (0.0..=1.0).contains(x)));
+            let held = c.active.iter().filter(|&&a| a == 0.0).count();
+            if held > 0 {
+                firsts += 1;
+                // The first frame of every track is its query, held; every start is the query.
+                assert_eq!(held, cfg.points);
+                for n in 0..cfg.points {
+                    assert_eq!(c.active[n * s], 0.0);
+                    assert_eq!(c.truth[n * s].u, c.query_xy[n][0]);
+                    assert!(c.init_xy[n * s..(n + 1) * s].iter().all(|p| *p == c.query_xy[n]));
+                }
+            } else {
+                laters += 1;
+                // Known frames start near the truth; new ones at the last known start.
+                for n in 0..cfg.points {
+                    let row = &c.init_xy[n * s..(n + 1) * s];
+                    for (j, p) in row.iter().enumerate().take(known) {
+                        assert!((p[0] - c.truth[n * s + j].u).abs() < 10.0, "{p:?}");
+                    }
+                    assert!(row[known..].iter().all(|p| *p == row[known - 1]));
+                }
+            }
+        }
+        assert!(firsts > 50 && laters > 50, "both kinds of clip: {firsts} first, {laters} later");
+    }
+}
