@@ -12,7 +12,7 @@ use crate::nn::ComputeDevice;
 use crate::tracker::data::{load_episode, truth_of};
 use crate::tracker::metrics::{zero_motion, TapVidCounts, TapVidMetrics};
 use crate::tracker::model::TrackerNet;
-use crate::tracker::{track_offline, OnlineTracks, Query, TrackPoint, TrackerConfig, TrackerRun};
+use crate::tracker::{track_offline, track_online, Query, TrackPoint, TrackerConfig, TrackerRun};
 
 #[derive(Serialize)]
 struct TrainSummary {
@@ -104,13 +104,7 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
         let frames: Vec<&[u8]> = (0..ep.frames_len()).step_by(frame_step).map(|t| ep.frame(t)).collect();
         let t0 = Instant::now();
         let pred = if online {
-            let mut tr = OnlineTracks::new(m.window, m.stride, queries.clone());
-            let mut out = Vec::with_capacity(frames.len());
-            for f in &frames {
-                tr.push_frame(&net, f, ep.size, ep.size, &dev);
-                out.push(tr.points_at(tr.frames() - 1));
-            }
-            out
+            track_online(&net, m.window, m.stride, &frames, ep.size, ep.size, queries.clone(), &dev)
         } else {
             track_offline(&net, m.window, m.stride, &frames, ep.size, ep.size, queries.clone(), &dev)
         };
@@ -272,11 +266,7 @@ pub fn track(checkpoint: &Path, video: &Path, queries: &Path, out: &Path, online
     let t0 = Instant::now();
     let refs: Vec<&[u8]> = scaled.iter().map(|f| f.as_slice()).collect();
     let tracks = if online {
-        let mut tr = OnlineTracks::new(m.window, m.stride, sq);
-        refs.iter().map(|f| {
-            tr.push_frame(&net, f, sh, sw, &dev);
-            tr.points_at(tr.frames() - 1)
-        }).collect::<Vec<_>>()
+        track_online(&net, m.window, m.stride, &refs, sh, sw, sq, &dev)
     } else {
         track_offline(&net, m.window, m.stride, &refs, sh, sw, sq, &dev)
     };
@@ -387,10 +377,7 @@ pub fn bench(cfg: &TrackerConfig, frames: usize, json: bool) -> Result<()> {
         rows.push(BenchRow { size, mode: "offline", points: 128, frames_per_s: frames as f64 / t0.elapsed().as_secs_f64() });
         for (mode, stride) in [("online", m.stride), ("online, stride 1", 1)] {
             let t0 = Instant::now();
-            let mut tr = OnlineTracks::new(m.window, stride, queries.clone());
-            for f in &refs {
-                tr.push_frame(&net, f, size, size, &dev);
-            }
+            let _ = track_online(&net, m.window, stride, &refs, size, size, queries.clone(), &dev);
             rows.push(BenchRow { size, mode, points: 128, frames_per_s: frames as f64 / t0.elapsed().as_secs_f64() });
         }
     }

@@ -143,14 +143,8 @@ pub fn sample_clip(ep: &TrackingEpisode, cfg: &TrackerConfig, rng: &mut ChaCha8R
             }
         }
     }
-    let frames = std::iter::once(query_frame).chain(window).flat_map(|t| to_planar(ep.frame(t), ep.size)).collect::<Vec<f32>>();
+    let frames = std::iter::once(query_frame).chain(window).flat_map(|t| super::window::planar(ep.frame(t), ep.size, ep.size)).collect::<Vec<f32>>();
     Some(Clip { frames: jitter(frames, ep.size, &cfg.augment, rng), query_xy: points.iter().map(|&k| [q[k].u, q[k].v]).collect(), truth, init_xy, init_vis, active })
-}
-
-/// H x W x 3 u8 -> [3, H, W] in [0, 1].
-fn to_planar(rgb: &[u8], size: usize) -> Vec<f32> {
-    let hw = size * size;
-    (0..3).flat_map(|c| (0..hw).map(move |i| rgb[i * 3 + c] as f32 / 255.0)).collect()
 }
 
 /// One brightness, contrast and per-channel gain draw for the whole clip,

@@ -17,7 +17,7 @@ pub use config::{AugmentConfig, TrackerConfig, TrackerModelConfig};
 pub use learned::LearnedTracker;
 pub use oracle::OracleTracker;
 pub use train::{train, TrackerRun};
-pub use window::{track_offline, OnlineTracks, Query};
+pub use window::{track_offline, track_online, OnlineTracks, Query};
 
 use anyhow::Result;
 use serde::{Deserialize, Serialize};

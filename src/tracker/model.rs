@@ -168,7 +168,7 @@ impl WindowOutput {
     pub fn host(&self) -> (Vec<[f32; 2]>, Vec<f32>) {
         let p = self.positions.last().expect("at least one iteration").clone().into_data().try_to_vec::<f32>().expect("f32 positions");
         let v = self.visibility.clone().into_data().try_to_vec::<f32>().expect("f32 visibility");
-        (p.chunks(2).map(|c| [c[0], c[1]]).collect(), v.into_iter().map(|l| 1.0 / (1.0 + (-l).exp())).collect())
+        (p.chunks(2).map(|c| [c[0], c[1]]).collect(), probabilities(v))
     }
 }
 
@@ -238,12 +238,17 @@ impl TrackerNet {
             xy = xy.detach() + delta;
             let l = self.visibility.forward(x).reshape([b, n, s]);
             coords = xy.clone().into_data().try_to_vec::<f32>().expect("f32 positions").chunks(2).map(|c| [c[0], c[1]]).collect();
-            vis = l.clone().into_data().try_to_vec::<f32>().expect("f32 logits").into_iter().map(|z| 1.0 / (1.0 + (-z).exp())).collect();
+            vis = probabilities(l.clone().into_data().try_to_vec::<f32>().expect("f32 logits"));
             positions.push(xy.clone());
             logits = Some(l);
         }
         WindowOutput { positions, visibility: logits.expect("at least one iteration") }
     }
+}
+
+/// Visibility logits -> probabilities (the logistic function).
+fn probabilities(logits: Vec<f32>) -> Vec<f32> {
+    logits.into_iter().map(|z| 1.0 / (1.0 + (-z).exp())).collect()
 }
 
 /// Per (b, n, t): the displacement from the query, in stride-4 cells, raw

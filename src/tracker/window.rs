@@ -22,15 +22,15 @@ pub struct Query {
     pub xy: [f32; 2],
 }
 
+/// One RGB frame (H x W x 3, u8) as [3, H, W] values in [0, 1].
+pub fn planar(rgb: &[u8], h: usize, w: usize) -> Vec<f32> {
+    assert_eq!(rgb.len(), h * w * 3, "frame of {} bytes, expected {h} x {w} x 3", rgb.len());
+    (0..3).flat_map(|c| (0..h * w).map(move |i| rgb[i * 3 + c] as f32 / 255.0)).collect()
+}
+
 /// RGB frames (H x W x 3, u8) as one [B, 3, H, W] tensor in [0, 1].
 pub fn frames_tensor(frames: &[&[u8]], h: usize, w: usize, device: &Device) -> Tensor<4> {
-    let mut v = Vec::with_capacity(frames.len() * 3 * h * w);
-    for f in frames {
-        assert_eq!(f.len(), h * w * 3, "frame of {} bytes, expected {h} x {w} x 3", f.len());
-        for c in 0..3 {
-            v.extend((0..h * w).map(|i| f[i * 3 + c] as f32 / 255.0));
-        }
-    }
+    let v: Vec<f32> = frames.iter().flat_map(|f| planar(f, h, w)).collect();
     Tensor::from_data(TensorData::new(v, [frames.len(), 3, h, w]), device)
 }
 
@@ -179,6 +179,20 @@ impl OnlineTracks {
         }
         self.estimated = self.estimated.max(e);
     }
+}
+
+/// Tracks `queries` through a video frame by frame, as a causal tracker
+/// would: [frame][query], each frame's tracks as they stood when it arrived.
+#[allow(clippy::too_many_arguments)]
+pub fn track_online(net: &TrackerNet, window: usize, stride: usize, frames: &[&[u8]], h: usize, w: usize, queries: Vec<Query>, device: &Device) -> Vec<Vec<TrackPoint>> {
+    let mut online = OnlineTracks::new(window, stride, queries);
+    frames
+        .iter()
+        .map(|f| {
+            online.push_frame(net, f, h, w, device);
+            online.points_at(online.frames() - 1)
+        })
+        .collect()
 }
 
 /// Tracks `queries` through a whole video (RGB frames H x W x 3), the
