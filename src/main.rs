@@ -261,6 +261,10 @@ struct RlArgs {
     /// The flow model (a train-flow run folder).
     #[arg(long)]
     flow_checkpoint: Option<PathBuf>,
+    /// Where each episode's target flow comes from: the flow model, or the
+    /// scripted expert's own rollout from the same start (an upper bound).
+    #[arg(long, value_enum)]
+    flow_source: Option<genflow::rl::FlowSource>,
     /// Which tracker follows the keypoints: oracle or learned.
     #[arg(long, value_enum)]
     tracker: Option<genflow::tracker::TrackerKind>,
@@ -279,6 +283,7 @@ impl RlArgs {
             frames: self.frames,
             keypoints: self.keypoints,
             flow_checkpoint: self.flow_checkpoint.clone(),
+            flow_source: self.flow_source,
             tracker: self.tracker,
             tracker_checkpoint: self.tracker_checkpoint.clone(),
         }

@@ -4,10 +4,13 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::rc::Rc;
 use std::sync::OnceLock;
 
 use genflow::config::Config;
-use genflow::rl::{ActionSpace, FlowEnv, ObsKind, RewardKind};
+use genflow::diffusion::FlowGenerator;
+use genflow::nn::{device, ComputeDevice};
+use genflow::rl::{ActionSpace, FlowEnv, FlowSource, ObsKind, RewardKind};
 use genflow::robots::RobotKind;
 use genflow::tasks::ExpertNoise;
 
@@ -240,6 +243,38 @@ fn train_rl_is_deterministic_and_resumes_after_a_kill() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("another config"));
     assert_eq!(before, std::fs::read(k.join("actor.safetensors")).unwrap());
+}
+
+#[test]
+fn the_expert_flow_source_is_the_experts_own_rollout() {
+    // The target flow of `--flow-source expert` comes from the scripted
+    // expert (no noise) from the same start: replaying that expert in the
+    // RL env ends exactly where the target flow ends.
+    let mut c = tiny().rl;
+    c.flow_source = FlowSource::Expert;
+    c.flow_checkpoint = Some(flow_model().to_path_buf());
+    c.action_space = ActionSpace::Full;
+    c.action_repeat = 1;
+    c.episode_steps = 100;
+    let generator = Rc::new(FlowGenerator::open(flow_model(), device(ComputeDevice::Flex, 0).unwrap()).unwrap());
+    let mut env = FlowEnv::new(&c, Some(generator)).unwrap();
+    env.reset(7, 0).unwrap();
+    let mut expert = env.env.expert(ExpertNoise::NONE, 7);
+    loop {
+        let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
+        let out = env.step(&a).unwrap();
+        // The expert's rollout ends at its first success.
+        if out.success || out.done {
+            break;
+        }
+    }
+    let flow = env.flow().unwrap();
+    let size = env.image_size() as f64;
+    let target = flow.delta(flow.frames() - 1, size);
+    let moved = target.translation[0].hypot(target.translation[1]);
+    assert!(moved > 0.05, "the expert's flow carries the mug {moved} image widths");
+    let gap = env.observed_delta().squared_distance(&target).sqrt();
+    assert!(gap < 1e-3, "the replayed expert ends {gap} image widths from its own flow's end");
 }
 
 #[test]

@@ -23,6 +23,7 @@ pub struct RlOverrides {
     pub frames: Option<usize>,
     pub keypoints: Option<usize>,
     pub flow_checkpoint: Option<PathBuf>,
+    pub flow_source: Option<crate::rl::FlowSource>,
     pub tracker: Option<crate::tracker::TrackerKind>,
     pub tracker_checkpoint: Option<PathBuf>,
 }
@@ -52,6 +53,9 @@ impl RlOverrides {
         }
         if let Some(c) = &self.flow_checkpoint {
             cfg.flow_checkpoint = Some(c.clone());
+        }
+        if let Some(f) = self.flow_source {
+            cfg.flow_source = f;
         }
         if let Some(t) = self.tracker {
             cfg.tracker = t;

@@ -9,7 +9,9 @@ use std::path::Path;
 
 use super::{Autoencoder, Condition, Denoiser, Run};
 use crate::env::Env;
-use crate::flow::{grid_in_box, moving_mask, sample_points, segment_mask, Detector, FilterConfig, Flow, SegmentationDetector};
+use crate::flow::{grid_in_box, moving_mask, resample_indices, sample_points, segment_mask, Detector, FilterConfig, Flow, SegmentationDetector};
+use crate::tasks::ExpertNoise;
+use crate::tracker::{Observation, OracleTracker, PointTracker, TrackPoint};
 use crate::sim::{Frame, Segmentation};
 
 pub struct FlowGenerator {
@@ -78,6 +80,14 @@ impl FlowGenerator {
     /// moving filter and lie on the task's object (the points on the object
     /// only, should nothing move).
     pub fn from_frame(&self, env: &Env, frame: &Frame, seg: &Segmentation, seed: u64) -> Result<GeneratedFlow> {
+        let (condition, on) = self.condition_of(env, frame, seg)?;
+        let flow = self.generate(&condition, seed);
+        let points = self.filter(&flow, Some(&on), seed);
+        Ok(GeneratedFlow { flow, condition, points })
+    }
+
+    /// The condition of a first frame and which grid keypoints lie on the task's object.
+    fn condition_of(&self, env: &Env, frame: &Frame, seg: &Segmentation) -> Result<(Condition, Vec<bool>)> {
         let st = &self.run.state;
         let size = st.image_size;
         if frame.width != size || frame.height != size {
@@ -88,8 +98,37 @@ impl FlowGenerator {
         let bbox = SegmentationDetector::default().detect(frame, seg, &bodies, &text).context("the task's object is not in view")?;
         let keypoints = grid_in_box(&bbox, st.h, st.w);
         let on = segment_mask(&keypoints, seg, &bodies, self.filters.segment_rule, self.filters.area_threshold(size));
-        let condition = Condition { text, image: frame.rgb.clone(), size, keypoints };
-        let flow = self.generate(&condition, seed);
+        Ok((Condition { text, image: frame.rgb.clone(), size, keypoints }, on))
+    }
+
+    /// The flow that the scripted expert (without noise) makes from `env`'s
+    /// initial condition of `seed`, tracked by the oracle on the same grid
+    /// and post-processed like a generated flow: train-rl's `expert` flow
+    /// source, the flow a perfect flow model would give. `env` is reset.
+    pub fn expert_flow(&self, env: &mut Env, seed: u64) -> Result<GeneratedFlow> {
+        let st = &self.run.state;
+        env.reset(seed)?;
+        let mut renderer = env.renderer(self.image_size())?;
+        let frame = env.render(&mut renderer, true)?;
+        let seg = env.segment(&mut renderer)?;
+        let (condition, on) = self.condition_of(env, &frame, &seg)?;
+        let camera = env.camera(frame.width, frame.height);
+        let mut tracker = OracleTracker::new();
+        let obs = Observation { frame: &frame, segmentation: Some(&seg), camera: &camera, world: env.world() };
+        tracker.start(&obs, &condition.keypoints)?;
+        let mut tracks: Vec<Vec<TrackPoint>> = vec![condition.keypoints.iter().map(|k| TrackPoint { u: k[0], v: k[1], visible: true }).collect()];
+        let mut expert = env.expert(ExpertNoise::NONE, seed);
+        loop {
+            let action = env.expert_action(expert.as_mut());
+            let done = env.step(&action)?.done;
+            let last = tracks.last().expect("the first frame");
+            let now = tracker.project(env.world(), &camera).into_iter().zip(last).map(|(p, l)| p.map_or(*l, |[u, v]| TrackPoint { u: u as f32, v: v as f32, visible: true })).collect();
+            tracks.push(now);
+            if done {
+                break;
+            }
+        }
+        let flow = Flow::from_tracks(&tracks, &resample_indices(tracks.len(), st.t), st.h, st.w);
         let points = self.filter(&flow, Some(&on), seed);
         Ok(GeneratedFlow { flow, condition, points })
     }

@@ -17,7 +17,7 @@ use image::{Rgb, RgbImage};
 use std::collections::HashMap;
 use std::rc::Rc;
 
-use super::config::{ActionSpace, ObsKind, RewardKind, RlConfig};
+use super::config::{ActionSpace, FlowSource, ObsKind, RewardKind, RlConfig};
 use super::noise::perturb;
 use super::replay::Obs;
 use super::reward::{r_delta, reward, DeltaFlow, RewardTerms};
@@ -79,6 +79,8 @@ pub struct FlowEnv {
     centroid_3d: [f64; 3],
     steps: usize,
     action_dim: usize,
+    /// A second environment for the `expert` flow source's rollouts.
+    expert_env: Option<Env>,
 }
 
 impl FlowEnv {
@@ -129,6 +131,7 @@ impl FlowEnv {
             centroid_3d: [0.0; 3],
             steps: 0,
             action_dim,
+            expert_env: None,
         })
     }
 
@@ -165,7 +168,15 @@ impl FlowEnv {
         if let Some(f) = self.cache.get(&seed) {
             return Ok(Some(f.clone()));
         }
-        let g = generator.from_frame(&self.env, frame, seg, seed)?;
+        let g = match self.cfg.flow_source {
+            FlowSource::Model => generator.from_frame(&self.env, frame, seg, seed)?,
+            FlowSource::Expert => {
+                if self.expert_env.is_none() {
+                    self.expert_env = Some(Env::new(&self.cfg.task, self.cfg.robot)?);
+                }
+                generator.expert_flow(self.expert_env.as_mut().expect("made above"), seed)?
+            }
+        };
         let mut points = g.points.clone();
         points.truncate(self.cfg.keypoints);
         if points.is_empty() {
