@@ -33,6 +33,7 @@ flow:
       levels: 3              # 32x32 flow frame -> 4x4 latent
       latent_channels: 4
       kl_weight: 1.0e-6
+      reconstruction: l1     # Stable Diffusion's L1 (l2: mean squared error)
     unet:
       channels: 128
       multipliers: [1, 2]    # 4x4 and 2x2 latent resolutions

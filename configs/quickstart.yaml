@@ -34,6 +34,7 @@ flow:
       levels: 3              # 32x32 flow frame -> 4x4 latent
       latent_channels: 4
       kl_weight: 1.0e-6
+      reconstruction: l1     # Stable Diffusion's L1 (l2: mean squared error)
     unet:
       channels: 32
       multipliers: [1, 2]    # 4x4 and 2x2 latent resolutions
@@ -49,6 +50,7 @@ flow:
       keypoint_stride: 4     # every 4th grid row/column as keypoint tokens (1: all 1024)
     ddim_steps: 25
     guidance: 3.0
+    fill_static: true        # static points take the nearest moving point's motion in training (a smooth field for the autoencoder)
   vae: {steps: 600, lr: 2.0e-3, batch: 32}
   decoder: {steps: 200, lr: 5.0e-4, batch: 32}
   spatial: {steps: 800, lr: 5.0e-4, batch: 16}

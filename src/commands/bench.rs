@@ -167,7 +167,7 @@ pub fn flow(steps: usize, paper: bool, json: bool) -> Result<FlowBench> {
         let x = Tensor::<4>::random([b, 3, h, w], Distribution::Uniform(-1.0, 1.0), &ad);
         let start = Instant::now();
         for _ in 0..steps {
-            let (loss, _) = ae.loss(x.clone(), m.autoencoder.kl_weight);
+            let (loss, _) = ae.loss(x.clone(), &m.autoencoder);
             let g = GradientsParams::from_grads(loss.backward(), &ae);
             ae = opt.step(1e-4, ae, g);
         }

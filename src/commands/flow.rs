@@ -104,9 +104,12 @@ pub fn generate(checkpoint: &Path, source: Source, seed: u64, out: &Path, kind: 
     emit(&g, json, |g| format!("generated a {}-frame flow ({} points after the filters) in {:.2} s: {}, {}, {}", g.frames, g.points, g.seconds, g.out, g.png, g.gif))
 }
 
-/// A flow through the autoencoder and back (every frame).
-fn reconstruct(ae: &crate::diffusion::Autoencoder, flow: &Flow, keypoints: &[[f32; 2]], size: usize, dev: &burn::tensor::Device) -> Flow {
-    let v = crate::diffusion::normalise_flow(flow, size);
+/// A flow through the autoencoder and back (every frame), normalised as in training.
+fn reconstruct(ae: &crate::diffusion::Autoencoder, flow: &Flow, keypoints: &[[f32; 2]], size: usize, fill: bool, dev: &burn::tensor::Device) -> Flow {
+    let mut v = crate::diffusion::normalise_flow(flow, size);
+    if fill {
+        crate::diffusion::fill_static(&mut v, flow.t, flow.h, flow.w);
+    }
     let x = burn::tensor::Tensor::<4>::from_data(burn::tensor::TensorData::new(v, [flow.t, 3, flow.h, flow.w]), dev);
     let out: Vec<f32> = ae.decode(ae.encode(x)).into_data().convert::<f32>().try_into_vec::<f32>().expect("f32");
     crate::diffusion::denormalise_flow(&out, keypoints, flow.t, flow.h, flow.w, size)
@@ -179,7 +182,7 @@ pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevice, j
         let pts: Vec<usize> = sample.filtered_indices.iter().map(|&p| p as usize).collect();
         add(&mut s.model, &flow_errors(&generated, &sample.flow, &pts), n);
         add(&mut s.zero_motion, &flow_errors(&zero_motion(&sample.flow), &sample.flow, &pts), n);
-        let recon = reconstruct(&ae, &sample.flow, &cond.keypoints, sample.size, &dev);
+        let recon = reconstruct(&ae, &sample.flow, &cond.keypoints, sample.size, m.fill_static, &dev);
         add(&mut s.autoencoder, &flow_errors(&recon, &sample.flow, &pts), n);
         let mean = means.get(&sample.entry.task).map(|d| apply_displacement(&sample.flow, d)).unwrap_or_else(|| zero_motion(&sample.flow));
         add(&mut s.mean_flow, &flow_errors(&mean, &sample.flow, &pts), n);

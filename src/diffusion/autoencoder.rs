@@ -22,6 +22,18 @@ pub struct AutoencoderConfig {
     /// Latent channels.
     pub latent_channels: usize,
     pub kl_weight: f64,
+    /// The reconstruction term: `l1` (Stable Diffusion's autoencoder) or
+    /// `l2` (mean squared error, the default of older configs).
+    #[serde(default)]
+    pub reconstruction: Reconstruction,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Reconstruction {
+    L1,
+    #[default]
+    L2,
 }
 
 #[derive(Module, Debug)]
@@ -134,9 +146,14 @@ impl Autoencoder {
 
     /// Mean squared reconstruction error + kl_weight * KL(q(z|x) || N(0, I)),
     /// the KL averaged per latent element.
-    pub fn loss(&self, x: Tensor<4>, kl_weight: f64) -> (Tensor<1>, AutoencoderOutput) {
+    pub fn loss(&self, x: Tensor<4>, cfg: &AutoencoderConfig) -> (Tensor<1>, AutoencoderOutput) {
+        let (kl_weight, reconstruction) = (cfg.kl_weight, cfg.reconstruction);
         let out = self.forward(x.clone());
-        let recon = (out.reconstruction.clone() - x).powi_scalar(2).mean();
+        let diff = out.reconstruction.clone() - x;
+        let recon = match reconstruction {
+            Reconstruction::L1 => diff.abs().mean(),
+            Reconstruction::L2 => diff.powi_scalar(2).mean(),
+        };
         let kl = (out.mean.clone().powi_scalar(2) + out.logvar.clone().exp() - out.logvar.clone() - 1.0).mean().mul_scalar(0.5);
         (recon + kl.mul_scalar(kl_weight as f32), out)
     }
@@ -148,7 +165,7 @@ mod tests {
     use burn::optim::{AdamWConfig, GradientsParams};
 
     fn config() -> AutoencoderConfig {
-        AutoencoderConfig { channels: 8, levels: 3, latent_channels: 4, kl_weight: 1e-6 }
+        AutoencoderConfig { channels: 8, levels: 3, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L1 }
     }
 
     #[test]
@@ -163,19 +180,23 @@ mod tests {
 
     #[test]
     fn a_few_steps_on_a_fixed_batch_lower_the_loss() {
-        let (_seeded, device) = crate::nn::seeded_for_test(1);
-        let device = device.autodiff();
-        let mut ae = config().init(&device);
-        let x = Tensor::<4>::random([4, 3, 32, 32], Distribution::Uniform(-1.0, 1.0), &device);
-        let mut opt = AdamWConfig::new().init();
-        let first: f32 = ae.loss(x.clone(), 1e-6).0.into_scalar();
-        let mut last = first;
-        for _ in 0..15 {
-            let (loss, _) = ae.loss(x.clone(), 1e-6);
-            last = loss.clone().into_scalar();
-            let grads = GradientsParams::from_grads(loss.backward(), &ae);
-            ae = opt.step(2e-3, ae, grads);
+        // Both reconstruction terms; L1 falls more slowly on random targets.
+        for (reconstruction, steps, factor) in [(Reconstruction::L2, 15, 0.8), (Reconstruction::L1, 40, 0.9)] {
+            let (_seeded, device) = crate::nn::seeded_for_test(1);
+            let device = device.autodiff();
+            let cfg = AutoencoderConfig { reconstruction, ..config() };
+            let mut ae = cfg.init(&device);
+            let x = Tensor::<4>::random([4, 3, 32, 32], Distribution::Uniform(-1.0, 1.0), &device);
+            let mut opt = AdamWConfig::new().init();
+            let first: f32 = ae.loss(x.clone(), &cfg).0.into_scalar();
+            let mut last = first;
+            for _ in 0..steps {
+                let (loss, _) = ae.loss(x.clone(), &cfg);
+                last = loss.clone().into_scalar();
+                let grads = GradientsParams::from_grads(loss.backward(), &ae);
+                ae = opt.step(2e-3, ae, grads);
+            }
+            assert!(last < first * factor, "{reconstruction:?} loss {first} -> {last}");
         }
-        assert!(last < first * 0.8, "loss {first} -> {last}");
     }
 }

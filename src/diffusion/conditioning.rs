@@ -7,7 +7,7 @@
 
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{PaddingConfig2d, Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
@@ -27,6 +27,11 @@ pub struct ConditioningConfig {
     pub patch: usize,
     /// Use every k-th grid row and column as keypoint tokens (1: all of them).
     pub keypoint_stride: usize,
+    /// Stride-2 3x3 convolutions (GELU after each) before the patch
+    /// embedding, a ViT-style conv stem; 0: the patch embedding alone (a
+    /// linear map of each patch). The patch must be divisible by 2^stem.
+    #[serde(default)]
+    pub image_stem: usize,
 }
 
 /// genflow's tokenizer: lower-cased words (letters and digits), each hashed
@@ -60,6 +65,7 @@ pub struct TextEncoder {
 
 #[derive(Module, Debug)]
 pub struct ImageEncoder {
+    pub stem: Vec<Conv2d>,
     pub patchify: Conv2d,
     pub position: Embedding,
     pub norm: LayerNorm,
@@ -94,7 +100,16 @@ impl ConditioningConfig {
                 ff: LinearConfig::new(d, d).init(device),
             },
             image: ImageEncoder {
-                patchify: Conv2dConfig::new([3, d], [self.patch, self.patch]).with_stride([self.patch, self.patch]).init(device),
+                stem: (0..self.image_stem)
+                    .map(|i| {
+                        let c_in = if i == 0 { 3 } else { d };
+                        Conv2dConfig::new([c_in, d], [3, 3]).with_stride([2, 2]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(device)
+                    })
+                    .collect(),
+                patchify: {
+                    let k = (self.patch >> self.image_stem).max(1);
+                    Conv2dConfig::new([if self.image_stem == 0 { 3 } else { d }, d], [k, k]).with_stride([k, k]).init(device)
+                },
                 position: EmbeddingConfig::new(patches.max(1), d).init(device),
                 norm: LayerNormConfig::new(d).init(device),
             },
@@ -123,7 +138,8 @@ impl Conditioning {
 
     /// Image tokens [B, patches, dim] of first frames [B, 3, S, S] in [-1, 1].
     pub fn encode_image(&self, images: Tensor<4>) -> Tensor<3> {
-        let p = self.image.patchify.forward(images);
+        let x = self.image.stem.iter().fold(images, |x, conv| gelu(conv.forward(x)));
+        let p = self.image.patchify.forward(x);
         let [b, d, h, w] = p.dims();
         let device = p.device();
         let tokens = p.reshape([b, d, h * w]).swap_dims(1, 2);
@@ -168,12 +184,15 @@ mod tests {
     #[test]
     fn context_concatenates_the_three_encoders() {
         let (_seeded, device) = crate::nn::seeded_for_test(0);
-        let cfg = ConditioningConfig { dim: 32, vocab: 256, max_words: 8, patch: 16, keypoint_stride: 4 };
-        let c = cfg.init(64, &device);
-        let images = Tensor::<4>::zeros([2, 3, 64, 64], &device);
-        let pts: Vec<Vec<[f32; 2]>> = (0..2).map(|_| (0..64).map(|i| [(i % 8) as f32 / 8.0, (i / 8) as f32 / 8.0]).collect()).collect();
-        let ctx = c.context(&["open the drawer", "fold the cloth"], images, &pts, 8);
-        // 8 words + 16 patches + 2 x 2 keypoints.
-        assert_eq!(ctx.dims(), [2, 8 + 16 + 4, 32]);
+        // The linear patch embedding and a two-layer conv stem give one token per patch alike.
+        for image_stem in [0, 2] {
+            let cfg = ConditioningConfig { dim: 32, vocab: 256, max_words: 8, patch: 16, keypoint_stride: 4, image_stem };
+            let c = cfg.init(64, &device);
+            let images = Tensor::<4>::zeros([2, 3, 64, 64], &device);
+            let pts: Vec<Vec<[f32; 2]>> = (0..2).map(|_| (0..64).map(|i| [(i % 8) as f32 / 8.0, (i / 8) as f32 / 8.0]).collect()).collect();
+            let ctx = c.context(&["open the drawer", "fold the cloth"], images, &pts, 8);
+            // 8 words + 16 patches + 2 x 2 keypoints.
+            assert_eq!(ctx.dims(), [2, 8 + 16 + 4, 32]);
+        }
     }
 }

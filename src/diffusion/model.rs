@@ -18,6 +18,14 @@ pub struct FlowModelConfig {
     /// DDIM steps and classifier-free guidance scale at generation time.
     pub ddim_steps: usize,
     pub guidance: f32,
+    /// Train on flows whose static points (the table and the rest of the
+    /// box around the object) take the motion of the nearest moving point,
+    /// so that the autoencoder sees a smooth field instead of a sharp edge
+    /// at the object's outline. Only the moving points are ever used (the
+    /// filters drop the rest); with a 4 x 4 latent the edge cost most of
+    /// the reconstruction error. Off: the flow as tracked.
+    #[serde(default)]
+    pub fill_static: bool,
 }
 
 /// The conditioning encoders and the UNet, trained together.
@@ -53,6 +61,12 @@ pub struct Condition {
 /// Displacements up to this fraction of the image size map to [-1, 1].
 const DISPLACEMENT_RANGE: f32 = 0.25;
 
+/// Normalised displacements are clamped to this: a whole image width, the
+/// most a point on the image can move (pick-n-place carries the mug up to
+/// 70 px at 128, 2.2 units; an earlier clamp at 1.5 cut the last frames of
+/// most episodes).
+const DISPLACEMENT_CLAMP: f32 = 1.0 / DISPLACEMENT_RANGE;
+
 /// Flow frames in the network's range, [T, 3, H, W]: each point's
 /// displacement from its frame-0 position divided by a quarter of the image
 /// size (so the model learns motion, not where the grid is), and
@@ -65,13 +79,43 @@ pub fn normalise_flow(flow: &Flow, size: usize) -> Vec<f32> {
         for p in 0..n {
             let (u0, v0, _) = flow.at(0, p);
             let (u, v, vis) = flow.at(k, p);
-            let fix = |x: f32| if x.is_finite() { x.clamp(-1.5, 1.5) } else { 0.0 };
+            let fix = |x: f32| if x.is_finite() { x.clamp(-DISPLACEMENT_CLAMP, DISPLACEMENT_CLAMP) } else { 0.0 };
             out[(k * 3) * n + p] = fix((u - u0) / scale);
             out[(k * 3 + 1) * n + p] = fix((v - v0) / scale);
             out[(k * 3 + 2) * n + p] = if vis { 1.0 } else { -1.0 };
         }
     }
     out
+}
+
+/// A point is static when its normalised displacement never reaches this
+/// (half a pixel at 128 px).
+const STATIC_BELOW: f32 = 0.015;
+
+/// Normalised flow frames ([T, 3, H, W], from `normalise_flow`) whose static
+/// points take the displacement (u, v; not the visibility) of the nearest
+/// moving point on the grid, at every frame. Unchanged when nothing moves.
+pub fn fill_static(values: &mut [f32], t: usize, h: usize, w: usize) {
+    let n = h * w;
+    let moving: Vec<bool> = (0..n)
+        .map(|p| (0..t).any(|k| values[(k * 3) * n + p].hypot(values[(k * 3 + 1) * n + p]) >= STATIC_BELOW))
+        .collect();
+    let movers: Vec<usize> = (0..n).filter(|&p| moving[p]).collect();
+    if movers.is_empty() {
+        return;
+    }
+    let d2 = |a: usize, b: usize| {
+        let (dy, dx) = ((a / w) as i64 - (b / w) as i64, (a % w) as i64 - (b % w) as i64);
+        dy * dy + dx * dx
+    };
+    for p in (0..n).filter(|&p| !moving[p]) {
+        let src = *movers.iter().min_by_key(|&&q| d2(p, q)).expect("a moving point");
+        for k in 0..t {
+            for c in 0..2 {
+                values[(k * 3 + c) * n + p] = values[(k * 3 + c) * n + src];
+            }
+        }
+    }
 }
 
 /// The inverse of `normalise_flow`, from [T, 3, H, W] values and the
@@ -144,6 +188,32 @@ impl Denoiser {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn static_points_take_the_nearest_moving_points_motion() {
+        // A 1 x 3 grid over 2 frames: point 0 moves 0.5 right, points 1 and 2 stay.
+        let mut v = vec![0f32; 2 * 3 * 3];
+        v[3 * 3] = 0.5; // frame 1, channel u, point 0
+        for p in 0..3 {
+            v[2 * 3 + p] = 1.0; // frame 0 visibility
+            v[5 * 3 + p] = if p == 2 { -1.0 } else { 1.0 };
+        }
+        let before = v.clone();
+        fill_static(&mut v, 2, 1, 3);
+        assert_eq!(&v[9..12], &[0.5, 0.5, 0.5], "u of frame 1");
+        assert_eq!(&v[15..18], &before[15..18], "visibility is kept");
+        let mut still = vec![0f32; 2 * 3 * 3];
+        fill_static(&mut still, 2, 1, 3);
+        assert!(still.iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn a_carry_of_most_of_the_image_is_kept() {
+        // 70 px at 128 px (pick-n-place's longest carries) is 2.2 units; clamping at 1.5 cut it.
+        let flow = Flow { t: 2, h: 1, w: 1, data: vec![10.0, 80.0, 20.0, 20.0, 1.0, 1.0] };
+        let back = denormalise_flow(&normalise_flow(&flow, 128), &[[10.0, 20.0]], 2, 1, 1, 128);
+        assert!((back.at(1, 0).0 - 80.0).abs() < 1e-4, "{:?}", back.at(1, 0));
+    }
 
     #[test]
     fn flow_normalisation_round_trips() {

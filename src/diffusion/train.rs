@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use super::{normalise_flow, Autoencoder, Condition, Denoiser, FlowModelConfig, Scheduler};
+use super::{fill_static, normalise_flow, Autoencoder, Condition, Denoiser, FlowModelConfig, Scheduler};
 use crate::data::{Dataset, FlowSample};
 use crate::nn::{load_module as load, save_module as save};
 
@@ -67,6 +67,20 @@ pub struct StageConfig {
     pub steps: usize,
     pub lr: f64,
     pub batch: usize,
+    /// Warm-up then a cosine down to a tenth of `lr` (`nn::warmup_cosine`);
+    /// off: `lr` throughout (older configs).
+    #[serde(default)]
+    pub cosine: bool,
+}
+
+impl StageConfig {
+    fn lr_at(&self, step: usize) -> f64 {
+        if self.cosine {
+            crate::nn::warmup_cosine(self.lr, step, self.steps)
+        } else {
+            self.lr
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -176,10 +190,19 @@ struct Data {
 }
 
 impl Data {
-    fn load(ds: &Dataset, indices: &[usize]) -> Result<Self> {
+    fn load(ds: &Dataset, indices: &[usize], fill: bool) -> Result<Self> {
         let samples: Vec<FlowSample> = indices.iter().map(|&i| ds.sample(i)).collect::<Result<_>>()?;
-        let frames = samples.iter().map(|s| normalise_flow(&s.flow, s.size)).collect();
         let m = &ds.manifest;
+        let frames = samples
+            .iter()
+            .map(|s| {
+                let mut v = normalise_flow(&s.flow, s.size);
+                if fill {
+                    fill_static(&mut v, m.t, m.h, m.w);
+                }
+                v
+            })
+            .collect();
         Ok(Self { samples, frames, t: m.t, h: m.h, w: m.w })
     }
 
@@ -234,8 +257,9 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
             ..Default::default()
         }
     };
-    let train_data = Data::load(&ds, &state.train_episodes)?;
-    let val_data = Data::load(&ds, &state.val_episodes)?;
+    let fill = cfg.model.fill_static;
+    let train_data = Data::load(&ds, &state.train_episodes, fill)?;
+    let val_data = Data::load(&ds, &state.val_episodes, fill)?;
     let metrics_path = dir.join("metrics.csv");
     let mut rows = read_metrics(&metrics_path);
     let device = crate::nn::device(device_kind, seed)?;
@@ -397,11 +421,11 @@ impl StageRun<'_> {
             let mut rng = self.rng(step);
             let picks: Vec<(usize, usize)> = (0..sc.batch).map(|_| (rng.random_range(0..self.data.samples.len()), rng.random_range(0..frames_per_ep))).collect();
             ad.seed(self.seed.wrapping_add(step as u64));
-            let (loss, _) = ae.loss(self.data.frames_tensor(&picks, &ad), self.cfg.model.autoencoder.kl_weight);
+            let (loss, _) = ae.loss(self.data.frames_tensor(&picks, &ad), &self.cfg.model.autoencoder);
             let value = scalar(loss.clone());
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &ae);
-            ae = opt.step(sc.lr, ae, grads);
+            ae = opt.step(sc.lr_at(step), ae, grads);
             let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
             self.after_step(&step, &bar, || self.validate_ae(&ae.valid()), || ae.valid(), &path, state, rows)?;
         }
@@ -489,7 +513,7 @@ impl StageRun<'_> {
             let value = scalar(loss.clone());
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = opt.step(sc.lr, model, grads);
+            model = opt.step(sc.lr_at(step), model, grads);
             let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
             self.after_step(&step, &bar, || self.validate_denoiser(&ae, &model.valid(), scale, motion), || model.valid(), &path, state, rows)?;
         }

@@ -1,6 +1,6 @@
 //! Shared neural-network code: the compute device, LoRA-wrapped linear
 //! layers, multi-head attention with an optional context (cross-attention),
-//! sinusoidal embeddings, and SafeTensors checkpoints. Stages build their
+//! sinusoidal embeddings, learning-rate schedules and SafeTensors checkpoints. Stages build their
 //! models from these.
 
 mod attention;
@@ -9,6 +9,7 @@ mod device;
 mod embedding;
 mod lora;
 mod resblock;
+mod schedule;
 
 pub use attention::{Attention, AttentionConfig};
 pub use checkpoint::{load_module, save_module};
@@ -18,3 +19,4 @@ pub(crate) use device::seeded_for_test;
 pub use embedding::{sincos_2d, sinusoidal, sinusoidal_tensor};
 pub use lora::{LoraLinear, LoraLinearConfig};
 pub use resblock::{conv3x3, group_norm, ResBlock};
+pub use schedule::warmup_cosine;

@@ -182,15 +182,9 @@ fn validate(net: &TrackerNet, clips: &[Clip], cfg: &TrackerConfig, size: usize, 
     Some((err / count.max(1) as f64, 100.0 * right as f64 / judged.max(1) as f64))
 }
 
-/// Linear warm-up over the first 50 steps (or a tenth of the run, if
-/// shorter), then a cosine from `lr` down to a tenth of it.
+/// The tracker's schedule: `nn::warmup_cosine` over its steps.
 pub fn learning_rate(cfg: &TrackerConfig, step: usize) -> f64 {
-    let warm = 50.min(cfg.steps / 10).max(1);
-    if step < warm {
-        return cfg.lr * (step + 1) as f64 / warm as f64;
-    }
-    let progress = (step - warm) as f64 / (cfg.steps - warm).max(1) as f64;
-    cfg.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * progress.min(1.0)).cos()))
+    crate::nn::warmup_cosine(cfg.lr, step, cfg.steps)
 }
 
 fn write_state(dir: &Path, state: &TrackerState) -> Result<()> {
