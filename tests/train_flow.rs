@@ -117,7 +117,8 @@ fn a_killed_training_resumes_from_its_last_checkpoint() {
     let cfg2 = dir.join("tiny.yaml");
     let out = ok(&["train-flow", "--config", cfg2.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--out", run.to_str().unwrap(), "--stage", "vae", "--json"]);
     let rows = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
-    let first_step: u64 = rows.lines().nth(1).unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    let column = rows.lines().next().unwrap().split(',').position(|c| c == "step").expect("a step column");
+    let first_step: u64 = rows.lines().nth(1).unwrap().split(',').nth(column).unwrap().parse().unwrap();
     assert_eq!(first_step, 2, "the metrics of the first run are kept");
     assert!(out.contains("\"steps\":400"), "{out}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();

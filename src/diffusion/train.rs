@@ -261,7 +261,7 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
     let train_data = Data::load(&ds, &state.train_episodes, fill)?;
     let val_data = Data::load(&ds, &state.val_episodes, fill)?;
     let metrics_path = dir.join("metrics.csv");
-    let mut rows = read_metrics(&metrics_path);
+    let mut rows = crate::io::read_csv::<MetricRow>(&metrics_path);
     let device = crate::nn::device(device_kind, seed)?;
     for s in stage.plan() {
         if state.completed.contains(&s) {
@@ -299,25 +299,8 @@ fn write_state(dir: &Path, state: &RunState) -> Result<()> {
     crate::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())
 }
 
-fn read_metrics(path: &Path) -> Vec<MetricRow> {
-    let Ok(text) = std::fs::read_to_string(path) else { return vec![] };
-    text.lines()
-        .skip(1)
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            let stage = serde_json::from_str(&format!("\"{}\"", f.first()?)).ok()?;
-            Some(MetricRow { stage, step: f.get(1)?.parse().ok()?, loss: f.get(2)?.parse().ok()?, val_loss: f.get(3)?.parse().ok(), steps_per_s: f.get(4)?.parse().ok()? })
-        })
-        .collect()
-}
-
 fn write_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
-    let mut text = String::from("stage,step,loss,val_loss,steps_per_s\n");
-    for r in rows {
-        let val = r.val_loss.map(|v| v.to_string()).unwrap_or_default();
-        text.push_str(&format!("{},{},{},{},{:.3}\n", r.stage.name(), r.step, r.loss, val, r.steps_per_s));
-    }
-    crate::io::write_atomic(path, text.as_bytes())?;
+    crate::io::write_csv(path, rows)?;
     let stages: Vec<Stage> = rows.iter().map(|r| r.stage).fold(vec![], |mut v, s| {
         if !v.contains(&s) {
             v.push(s)

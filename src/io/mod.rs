@@ -1,11 +1,13 @@
-//! Files: atomic writes, numpy `.npy`/`.npz` arrays, animated GIFs.
+//! Files: atomic writes, metric CSV tables, numpy `.npy`/`.npz` arrays, animated GIFs.
 
 mod atomic;
+mod csv;
 mod gif;
 mod npz;
 mod plot;
 
 pub use atomic::{write_atomic, AtomicFile};
+pub use csv::{read_csv, write_csv};
 pub use gif::write_gif;
 pub use plot::{line_plot_png, line_plot_png_fixed};
 pub use npz::{read_npy_f64, write_npy_f64, Npz, NpzReader};

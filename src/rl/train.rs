@@ -21,7 +21,7 @@ use super::flow_env::FlowEnv;
 use super::replay::{Episode, Replay};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
-use crate::io::{line_plot_png, line_plot_png_fixed, write_atomic};
+use crate::io::{line_plot_png, line_plot_png_fixed, read_csv, write_atomic, write_csv};
 use crate::nn::{device, ComputeDevice};
 
 /// Reset seeds of evaluation episodes start here (training starts use 0..).
@@ -299,30 +299,3 @@ fn plots(dir: &Path, rows: &[EpisodeRow], evals: &[EvalRow]) -> Result<()> {
     line_plot_png(&dir.join("rewards.png"), &[smooth(&|r| r.reach, 10), smooth(&|r| r.subgoal, 10), smooth(&|r| r.flow, 10), smooth(&|r| r.success_reward, 10)], false)
 }
 
-fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
-    let mut text = String::new();
-    for (i, r) in rows.iter().enumerate() {
-        let v = serde_json::to_value(r)?;
-        let obj = v.as_object().context("a row is a struct")?;
-        if i == 0 {
-            text.push_str(&obj.keys().cloned().collect::<Vec<_>>().join(","));
-            text.push('\n');
-        }
-        text.push_str(&obj.values().map(|v| v.to_string()).collect::<Vec<_>>().join(","));
-        text.push('\n');
-    }
-    write_atomic(path, text.as_bytes())
-}
-
-fn read_csv<T: for<'de> Deserialize<'de>>(path: &Path) -> Vec<T> {
-    let Ok(text) = std::fs::read_to_string(path) else { return vec![] };
-    let mut lines = text.lines();
-    let Some(header) = lines.next() else { return vec![] };
-    let keys: Vec<&str> = header.split(',').collect();
-    lines
-        .filter_map(|l| {
-            let obj: serde_json::Map<String, serde_json::Value> = keys.iter().zip(l.split(',')).map(|(k, v)| (k.to_string(), serde_json::from_str(v).unwrap_or(serde_json::Value::Null))).collect();
-            serde_json::from_value(serde_json::Value::Object(obj)).ok()
-        })
-        .collect()
-}

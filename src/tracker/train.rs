@@ -42,7 +42,9 @@ pub struct TrackerRow {
     pub loss: f64,
     /// Held-out clips: mean end-point error of visible points (px) and
     /// visibility accuracy (%).
+    #[serde(rename = "val_epe_px")]
     pub val_epe: Option<f64>,
+    #[serde(rename = "val_visibility_pct")]
     pub val_vis: Option<f64>,
     pub steps_per_s: f64,
 }
@@ -191,24 +193,8 @@ fn write_state(dir: &Path, state: &TrackerState) -> Result<()> {
     crate::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())
 }
 
-fn read_rows(path: &Path) -> Vec<TrackerRow> {
-    let Ok(text) = std::fs::read_to_string(path) else { return vec![] };
-    text.lines()
-        .skip(1)
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            Some(TrackerRow { step: f.first()?.parse().ok()?, loss: f.get(1)?.parse().ok()?, val_epe: f.get(2)?.parse().ok(), val_vis: f.get(3)?.parse().ok(), steps_per_s: f.get(4)?.parse().ok()? })
-        })
-        .collect()
-}
-
 fn write_rows(path: &Path, rows: &[TrackerRow]) -> Result<()> {
-    let opt = |v: Option<f64>| v.map(|x| format!("{x:.4}")).unwrap_or_default();
-    let mut text = String::from("step,loss,val_epe_px,val_visibility_pct,steps_per_s\n");
-    for r in rows {
-        text.push_str(&format!("{},{:.5},{},{},{:.3}\n", r.step, r.loss, opt(r.val_epe), opt(r.val_vis), r.steps_per_s));
-    }
-    crate::io::write_atomic(path, text.as_bytes())?;
+    crate::io::write_csv(path, rows)?;
     let mut series = vec![rows.iter().map(|r| (r.step as f64, r.loss)).collect::<Vec<_>>()];
     let val: Vec<(f64, f64)> = rows.iter().filter_map(|r| r.val_epe.map(|e| (r.step as f64, e))).collect();
     if !val.is_empty() {
@@ -260,7 +246,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     }
     let mut opt = AdamWConfig::new().with_weight_decay(cfg.weight_decay).with_grad_clipping(Some(GradientClippingConfig::Norm(1.0))).init();
     let metrics_path = dir.join("metrics.csv");
-    let mut rows: Vec<TrackerRow> = read_rows(&metrics_path).into_iter().filter(|r| r.step <= state.step).collect();
+    let mut rows: Vec<TrackerRow> = crate::io::read_csv::<TrackerRow>(&metrics_path).into_iter().filter(|r| r.step <= state.step).collect();
     let bar = crate::commands::progress(cfg.steps as u64, "tracker");
     bar.set_position(state.step as u64);
     let (t0, start, seconds0) = (Instant::now(), state.step, state.seconds);
