@@ -106,10 +106,7 @@ pub fn generate(checkpoint: &Path, source: Source, seed: u64, out: &Path, kind: 
 
 /// A flow through the autoencoder and back (every frame), normalised as in training.
 fn reconstruct(ae: &crate::diffusion::Autoencoder, flow: &Flow, keypoints: &[[f32; 2]], size: usize, fill: bool, dev: &burn::tensor::Device) -> Flow {
-    let mut v = crate::diffusion::normalise_flow(flow, size);
-    if fill {
-        crate::diffusion::fill_static(&mut v, flow.t, flow.h, flow.w);
-    }
+    let v = crate::diffusion::training_frames(flow, size, fill);
     let x = burn::tensor::Tensor::<4>::from_data(burn::tensor::TensorData::new(v, [flow.t, 3, flow.h, flow.w]), dev);
     let out: Vec<f32> = ae.decode(ae.encode(x)).into_data().convert::<f32>().try_into_vec::<f32>().expect("f32");
     crate::diffusion::denormalise_flow(&out, keypoints, flow.t, flow.h, flow.w, size)

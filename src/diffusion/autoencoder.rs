@@ -147,15 +147,14 @@ impl Autoencoder {
     /// Mean squared reconstruction error + kl_weight * KL(q(z|x) || N(0, I)),
     /// the KL averaged per latent element.
     pub fn loss(&self, x: Tensor<4>, cfg: &AutoencoderConfig) -> (Tensor<1>, AutoencoderOutput) {
-        let (kl_weight, reconstruction) = (cfg.kl_weight, cfg.reconstruction);
         let out = self.forward(x.clone());
         let diff = out.reconstruction.clone() - x;
-        let recon = match reconstruction {
+        let recon = match cfg.reconstruction {
             Reconstruction::L1 => diff.abs().mean(),
             Reconstruction::L2 => diff.powi_scalar(2).mean(),
         };
         let kl = (out.mean.clone().powi_scalar(2) + out.logvar.clone().exp() - out.logvar.clone() - 1.0).mean().mul_scalar(0.5);
-        (recon + kl.mul_scalar(kl_weight as f32), out)
+        (recon + kl.mul_scalar(cfg.kl_weight as f32), out)
     }
 }
 

@@ -7,12 +7,12 @@
 
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{PaddingConfig2d, Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::nn::{sincos_2d, Attention, AttentionConfig};
+use crate::nn::{conv3x3, sincos_2d, Attention, AttentionConfig};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -100,12 +100,7 @@ impl ConditioningConfig {
                 ff: LinearConfig::new(d, d).init(device),
             },
             image: ImageEncoder {
-                stem: (0..self.image_stem)
-                    .map(|i| {
-                        let c_in = if i == 0 { 3 } else { d };
-                        Conv2dConfig::new([c_in, d], [3, 3]).with_stride([2, 2]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(device)
-                    })
-                    .collect(),
+                stem: (0..self.image_stem).map(|i| conv3x3(if i == 0 { 3 } else { d }, d, 2, device)).collect(),
                 patchify: {
                     let k = (self.patch >> self.image_stem).max(1);
                     Conv2dConfig::new([if self.image_stem == 0 { 3 } else { d }, d], [k, k]).with_stride([k, k]).init(device)

@@ -14,7 +14,7 @@ mod unet;
 pub use autoencoder::{Autoencoder, AutoencoderConfig, AutoencoderOutput, Reconstruction};
 pub use conditioning::{tokenize, Conditioning, ConditioningConfig};
 pub use generator::{FlowGenerator, GeneratedFlow};
-pub use model::{denormalise_flow, fill_static, image_tensor, normalise_flow, normalise_points, Condition, Denoiser, FlowModelConfig};
+pub use model::{denormalise_flow, fill_static, image_tensor, normalise_flow, normalise_points, training_frames, Condition, Denoiser, FlowModelConfig};
 pub use motion::{MotionModule, MotionModuleConfig};
 pub use scheduler::{guide, Scheduler};
 pub use train::{split, train, MetricRow, Run, RunState, Stage, StageConfig, TrainFlowConfig};

@@ -118,6 +118,16 @@ pub fn fill_static(values: &mut [f32], t: usize, h: usize, w: usize) {
     }
 }
 
+/// A flow as the autoencoder trains on it: `normalise_flow`, then
+/// `fill_static` when the config asks for it.
+pub fn training_frames(flow: &Flow, size: usize, fill: bool) -> Vec<f32> {
+    let mut v = normalise_flow(flow, size);
+    if fill {
+        fill_static(&mut v, flow.t, flow.h, flow.w);
+    }
+    v
+}
+
 /// The inverse of `normalise_flow`, from [T, 3, H, W] values and the
 /// points' frame-0 positions (pixels, row-major H x W).
 pub fn denormalise_flow(values: &[f32], keypoints: &[[f32; 2]], t: usize, h: usize, w: usize, size: usize) -> Flow {

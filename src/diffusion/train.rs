@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use super::{fill_static, normalise_flow, Autoencoder, Condition, Denoiser, FlowModelConfig, Scheduler};
+use super::{training_frames, Autoencoder, Condition, Denoiser, FlowModelConfig, Scheduler};
 use crate::data::{Dataset, FlowSample};
 use crate::nn::{load_module as load, save_module as save};
 
@@ -193,16 +193,7 @@ impl Data {
     fn load(ds: &Dataset, indices: &[usize], fill: bool) -> Result<Self> {
         let samples: Vec<FlowSample> = indices.iter().map(|&i| ds.sample(i)).collect::<Result<_>>()?;
         let m = &ds.manifest;
-        let frames = samples
-            .iter()
-            .map(|s| {
-                let mut v = normalise_flow(&s.flow, s.size);
-                if fill {
-                    fill_static(&mut v, m.t, m.h, m.w);
-                }
-                v
-            })
-            .collect();
+        let frames = samples.iter().map(|s| training_frames(&s.flow, s.size, fill)).collect();
         Ok(Self { samples, frames, t: m.t, h: m.h, w: m.w })
     }
 
