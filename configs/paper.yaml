@@ -102,6 +102,7 @@ rl:
   eval_every: 20000
   eval_episodes: 20
   checkpoint_every: 20000
+  select: best             # eval uses the policy of the best training evaluation (its own starts), not the last
 tracker:
   model:
     channels: 128          # CoTracker: 128-D stride-4 features, 4 levels, radius 3

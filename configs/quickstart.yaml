@@ -106,6 +106,7 @@ rl:
   eval_every: 10000
   eval_episodes: 10
   checkpoint_every: 10000
+  select: best             # eval uses the policy of the best training evaluation (its own starts), not the last
 tracker:
   model:
     channels: 48           # stride-4 feature width

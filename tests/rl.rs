@@ -246,6 +246,49 @@ fn train_rl_is_deterministic_and_resumes_after_a_kill() {
 }
 
 #[test]
+fn the_best_policy_is_kept_and_eval_uses_it() {
+    let flow = flow_model().to_str().unwrap().to_string();
+    let dir = temp("best");
+    let mut c = tiny();
+    c.rl.frames = 400;
+    c.rl.select = genflow::rl::PolicySelect::Best;
+    let cfg = write_config(&dir, &c);
+    let run = dir.join("run");
+    ok(&train_args(cfg.to_str().unwrap(), &flow, run.to_str().unwrap()));
+    // best.json names the evaluation with the highest success rate, then mean return, then frame.
+    let text = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |k: &str| header.iter().position(|&h| h == k).unwrap();
+    let (rate, ret, frame) = (col("success_rate"), col("mean_return"), col("frame"));
+    let evals: Vec<(f64, f64, u64)> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (v[rate].parse().unwrap(), v[ret].parse().unwrap(), v[frame].parse().unwrap())
+        })
+        .collect();
+    assert!(evals.len() >= 4, "{evals:?}");
+    let top = evals.iter().cloned().fold(evals[0], |a, b| if (b.0, b.1) >= (a.0, a.1) { b } else { a });
+    let best: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("best/best.json")).unwrap()).unwrap();
+    assert_eq!(best["frame"].as_u64(), Some(top.2), "{best} vs {evals:?}");
+    assert_eq!(best["mean_return"].as_f64(), Some(top.1));
+    assert!(run.join("best/actor.safetensors").is_file() && run.join("best/critic.safetensors").is_file());
+    // eval takes the best networks and says so.
+    let ev = ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(ev.trim()).unwrap();
+    assert_eq!(v["policy"]["select"].as_str(), Some("best"), "{v}");
+    assert_eq!(v["policy"]["best"]["frame"].as_u64(), Some(top.2));
+    // With `select: last` the same run is evaluated with its last networks.
+    let mut cfg_json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    cfg_json["rl"]["select"] = "last".into();
+    std::fs::write(run.join("config.json"), serde_json::to_string_pretty(&cfg_json).unwrap()).unwrap();
+    let ev = ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(ev.trim()).unwrap();
+    assert_eq!(v["policy"]["select"].as_str(), Some("last"), "{v}");
+}
+
+#[test]
 fn the_expert_flow_source_is_the_experts_own_rollout() {
     // The target flow of `--flow-source expert` comes from the scripted
     // expert (no noise) from the same start: replaying that expert in the

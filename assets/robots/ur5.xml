@@ -21,9 +21,14 @@
     ur5_tcp = (0.45, 0, 0.25) in the world, rotation matrix diag(1, -1, -1), quat (0 1 0 0):
     tcp z (approach) = world -z, tcp y (finger opening axis) = world -y, tcp x = world +x.
 
-  Gripper: actuator ur5_gripper_act, ctrl in [0, 1]: 0 = fully open (8 cm between pads),
-  1 = closed. It servos the pad gap (tendon ur5_gripper_gap, m) to 0.08 * (1 - ctrl),
-  squeezing with 400 N/m * (gap - target): ~28 N per pad on a 7 cm object at ctrl = 1.
+  Gripper: actuator ur5_gripper_act, ctrl in [0, 1]: 0 = fully open (10 cm between pads),
+  1 = closed. It servos the pad gap (tendon ur5_gripper_gap, m) to 0.10 * (1 - ctrl),
+  squeezing with 400 N/m * (gap - target): ~26 N per pad on the 6.6 cm mug at ctrl = 1.
+  The stroke was 8 cm until session 5: 7 mm of clearance each side of the mug left a
+  1 cm wide band of tool positions along the closing axis that took the mug (a pad
+  landed on the rim elsewhere), too narrow for an RL policy to find. At 10 cm the band
+  is 3.5 cm wide (tool within 1.5 cm of the mug's axis). 12 cm gives 5 cm, but the
+  finger links then touch the drawer front in `opening` (its expert fell to 75%).
 -->
 <mujoco model="ur5">
   <compiler angle="radian"/>
@@ -44,7 +49,7 @@
       <default class="ur5/gripper">
         <geom type="box" contype="1" conaffinity="1" group="0" rgba="0.12 0.12 0.14 1"/>
         <default class="ur5/finger">
-          <joint type="slide" range="0 0.04" ref="0.04" armature="0.01" damping="1"/>
+          <joint type="slide" range="0 0.05" ref="0.05" armature="0.01" damping="1"/>
           <default class="ur5/pad">
             <geom friction="1.5 0.01 0.001" condim="4" priority="1" solref="0.004 1" solimp="0.998 0.998 0.001"
                   rgba="0.05 0.05 0.05 1"/>
@@ -109,15 +114,15 @@
                     <!-- tool centre point: between the pad centres, 0.105 m past the flange -->
                     <site name="ur5_tcp" pos="0 0 0.105" size="0.006" group="4" rgba="1 1 0 1"/>
 
-                    <!-- fingers: qpos = distance of each pad face from the tcp (0 .. 0.04); drawn open -->
-                    <body name="ur5_left_finger" childclass="ur5/finger" pos="0 0.04 0.04" gravcomp="1">
+                    <!-- fingers: qpos = distance of each pad face from the tcp (0 .. 0.05); drawn open -->
+                    <body name="ur5_left_finger" childclass="ur5/finger" pos="0 0.05 0.04" gravcomp="1">
                       <joint name="ur5_left_finger_joint" axis="0 1 0"/>
                       <inertial pos="0 0.012 0.05" mass="0.05" diaginertia="3.5e-5 3.5e-5 4e-6"/>
                       <geom pos="0 0.014 0.045" size="0.01 0.006 0.045"/>
                       <geom name="ur5_left_pad_geom" class="ur5/pad" pos="0 0.004 0.065" size="0.012 0.004 0.02"/>
                       <site name="ur5_left_pad" pos="0 0 0.065" size="0.004" group="4"/>
                     </body>
-                    <body name="ur5_right_finger" childclass="ur5/finger" pos="0 -0.04 0.04" gravcomp="1">
+                    <body name="ur5_right_finger" childclass="ur5/finger" pos="0 -0.05 0.04" gravcomp="1">
                       <joint name="ur5_right_finger_joint" axis="0 -1 0"/>
                       <inertial pos="0 -0.012 0.05" mass="0.05" diaginertia="3.5e-5 3.5e-5 4e-6"/>
                       <geom pos="0 -0.014 0.045" size="0.01 0.006 0.045"/>
@@ -160,8 +165,8 @@
     <position name="ur5_wrist_1_act" class="ur5" joint="ur5_wrist_1" kp="1000" kv="25"/>
     <position name="ur5_wrist_2_act" class="ur5" joint="ur5_wrist_2" kp="800" kv="20"/>
     <position name="ur5_wrist_3_act" class="ur5" joint="ur5_wrist_3" kp="600" kv="17"/>
-    <!-- force = 400 * (0.08 * (1 - ctrl) - gap) - 10 * d(gap)/dt, ctrl 0 = open, 1 = closed -->
+    <!-- force = 400 * (0.10 * (1 - ctrl) - gap) - 10 * d(gap)/dt, ctrl 0 = open, 1 = closed -->
     <general name="ur5_gripper_act" tendon="ur5_gripper_gap" ctrlrange="0 1"
-             gainprm="-32" biastype="affine" biasprm="32 -400 -10" forcerange="-40 40"/>
+             gainprm="-40" biastype="affine" biasprm="40 -400 -10" forcerange="-40 40"/>
   </actuator>
 </mujoco>

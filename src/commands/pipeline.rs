@@ -67,6 +67,14 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
         trained.frames
     ));
     md.push_str(&format!("**Success rate: {:.0}%** over {} evaluation episodes (held-out starts).\n\n", 100.0 * rate, ev.episodes));
+    match &ev.policy.best {
+        Some(b) => md.push_str(&format!(
+            "The policy evaluated is the run's best: the networks at frame {}, which scored {:.0}% at its training evaluation (starts of their own, not the held-out ones above).\n\n",
+            b.frame,
+            100.0 * b.success_rate
+        )),
+        None => md.push_str("The policy evaluated is the last one of the run.\n\n"),
+    }
     md.push_str("| stage | seconds |\n|---|---|\n");
     for (s, secs) in &times {
         md.push_str(&format!("| {s} | {secs:.0} |\n"));

@@ -115,6 +115,7 @@ pub struct Policy {
     pub cfg: RunConfig,
     pub agent: Agent,
     pub env: rl::FlowEnv,
+    pub chosen: ChosenPolicy,
 }
 
 /// The config a train-rl run was trained with.
@@ -132,8 +133,28 @@ pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) 
     let env = rl::make_env(&cfg.rl, kind, cfg.seed)?;
     let dev = crate::nn::device(kind, cfg.seed)?;
     let mut agent = Agent::new(rl::agent_config(&cfg.rl, &env, cfg.seed), &dev);
-    agent.load(dir)?;
-    Ok(Policy { cfg, agent, env })
+    let chosen = chosen_policy(dir, &cfg.rl)?;
+    agent.load(&chosen.dir)?;
+    Ok(Policy { cfg, agent, env, chosen })
+}
+
+/// Which networks of a run `eval` uses, and why.
+#[derive(Clone, Debug, Serialize)]
+pub struct ChosenPolicy {
+    pub dir: PathBuf,
+    /// `last`, or `best` with the training evaluation that chose it.
+    pub select: String,
+    pub best: Option<rl::BestPolicy>,
+}
+
+/// The run's `best` networks when its config selects them (and they exist), else the last ones.
+pub fn chosen_policy(dir: &Path, cfg: &RlConfig) -> Result<ChosenPolicy> {
+    if cfg.select == rl::PolicySelect::Best {
+        if let Some(b) = rl::BestPolicy::read(dir)? {
+            return Ok(ChosenPolicy { dir: dir.join("best"), select: "best".into(), best: Some(b) });
+        }
+    }
+    Ok(ChosenPolicy { dir: dir.to_path_buf(), select: "last".into(), best: None })
 }
 
 #[derive(Serialize)]
@@ -151,6 +172,8 @@ pub struct EvalSummary {
     pub episodes: usize,
     pub rows: Vec<EvalRow>,
     pub gif: Option<String>,
+    /// The networks evaluated.
+    pub policy: ChosenPolicy,
 }
 
 /// Parses `gauss=G,drift=D`.
@@ -185,13 +208,15 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
     }
     let mut rows = Vec::new();
     let mut gif = None;
+    let mut policy = None;
     let base = read_run_config(dir)?.rl.noise;
     for (i, (name, g, d)) in settings.iter().enumerate() {
         let n = if name == "as trained" { base } else { NoiseConfig { gauss: *g, drift: *d, base_px_480: base.base_px_480 } };
         let mut p = load_policy(dir, kind, Some(n))?;
         let mut frames: Vec<Vec<u8>> = Vec::new();
         let record = i == 0;
-        let (rate, ret, _) = rl::evaluate(&p.agent, &mut p.env, episodes, |env, ep| {
+        policy = Some(p.chosen.clone());
+        let (rate, ret, _) = rl::evaluate(&p.agent, &mut p.env, episodes, rl::EVAL_SEED_BASE, |env, ep| {
             if record && ep == 0 {
                 frames.push(env.overlay_frame()?);
             }
@@ -205,9 +230,14 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
         }
         rows.push(EvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret });
     }
-    let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, rows, gif };
+    let policy = policy.expect("at least one setting");
+    let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, rows, gif, policy };
     emit(&s, json, |s| {
-        let mut t = format!("{} over {} episodes\n{:<12} {:>6} {:>6} {:>9} {:>12}\n", s.checkpoint, s.episodes, "noise", "gauss", "drift", "success", "mean return");
+        let which = match &s.policy.best {
+            Some(b) => format!("the best policy (frame {}, {:.0}% at its training evaluation)", b.frame, 100.0 * b.success_rate),
+            None => "the last policy".into(),
+        };
+        let mut t = format!("{} ({which}) over {} episodes\n{:<12} {:>6} {:>6} {:>9} {:>12}\n", s.checkpoint, s.episodes, "noise", "gauss", "drift", "success", "mean return");
         for r in &s.rows {
             t.push_str(&format!("{:<12} {:>6.1} {:>6.1} {:>8.0}% {:>12.2}\n", r.setting, r.gauss, r.drift, 100.0 * r.success_rate, r.mean_return));
         }

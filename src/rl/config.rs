@@ -79,6 +79,29 @@ pub enum ActionSpace {
     Position,
 }
 
+/// Which of a run's policies `eval` (and `pipeline`) uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PolicySelect {
+    /// The networks at the end of training.
+    #[default]
+    Last,
+    /// The networks of the evaluation during training with the highest
+    /// success rate (ties: the higher mean return, then the later one). Those
+    /// evaluations run on their own starts, apart from `eval`'s held-out
+    /// ones, so that the choice does not bias the final figure.
+    Best,
+}
+
+impl PolicySelect {
+    pub fn name(self) -> &'static str {
+        match self {
+            PolicySelect::Last => "last",
+            PolicySelect::Best => "best",
+        }
+    }
+}
+
 /// The constants of the phase reward (TASKS.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -173,6 +196,9 @@ pub struct RlConfig {
     pub eval_every: usize,
     pub eval_episodes: usize,
     pub checkpoint_every: usize,
+    /// `last` (default) or `best` (see `PolicySelect`).
+    #[serde(default)]
+    pub select: PolicySelect,
 }
 
 impl RlConfig {

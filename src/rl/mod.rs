@@ -13,9 +13,9 @@ mod reward;
 mod train;
 
 pub use agent::{random_shift, Agent, AgentConfig, UpdateMetrics};
-pub use config::{ActionSpace, FlowSource, NoiseConfig, ObsKind, RewardConfig, RewardKind, RlConfig};
+pub use config::{ActionSpace, FlowSource, NoiseConfig, ObsKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
 pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};
 pub use noise::{perturb, PAPER_SETTINGS};
 pub use replay::{Batch, Episode, Obs, Replay};
 pub use reward::{r_delta, reward, DeltaFlow, RewardTerms};
-pub use train::{agent_config, evaluate, make_env, train, train_seed, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, EVAL_SEED_BASE};
+pub use train::{agent_config, evaluate, make_env, train, train_seed, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EVAL_SEED_BASE, SELECT_SEED_BASE};

@@ -24,8 +24,38 @@ use crate::diffusion::FlowGenerator;
 use crate::io::{line_plot_png, line_plot_png_fixed, read_csv, write_atomic, write_csv};
 use crate::nn::{device, ComputeDevice};
 
-/// Reset seeds of evaluation episodes start here (training starts use 0..).
+/// Reset seeds of `eval`'s held-out episodes start here (training starts use 0..).
 pub const EVAL_SEED_BASE: u64 = 1_000_000;
+/// Reset seeds of the evaluations during training (which pick the `best`
+/// policy) start here: starts of their own, so that `eval`'s figure stays
+/// unbiased by the choice.
+pub const SELECT_SEED_BASE: u64 = 2_000_000;
+
+/// The evaluation during training that chose the `best` policy
+/// (`best/best.json` beside its networks).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BestPolicy {
+    pub frame: usize,
+    pub success_rate: f64,
+    pub mean_return: f64,
+}
+
+impl BestPolicy {
+    /// Whether an evaluation with these figures beats this one (ties go to the later).
+    pub fn beaten_by(&self, success_rate: f64, mean_return: f64) -> bool {
+        (success_rate, mean_return) >= (self.success_rate, self.mean_return)
+    }
+
+    /// The best policy saved in run folder `dir`, if any.
+    pub fn read(dir: &Path) -> Result<Option<Self>> {
+        let path = dir.join("best").join("best.json");
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        Ok(Some(serde_json::from_str(&text).with_context(|| format!("{}: not a best-policy record", path.display()))?))
+    }
+}
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RlState {
@@ -122,12 +152,14 @@ pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64) -> AgentConfig {
     }
 }
 
-/// Runs `episodes` evaluation episodes with the mean action; (success rate, mean return).
-pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, mut on_step: impl FnMut(&mut FlowEnv, usize) -> Result<()>) -> Result<(f64, f64, Vec<bool>)> {
+/// Runs `episodes` evaluation episodes with the mean action, from the
+/// starts `seed_base`, `seed_base + 1`, ...; (success rate, mean return).
+pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u64, mut on_step: impl FnMut(&mut FlowEnv, usize) -> Result<()>) -> Result<(f64, f64, Vec<bool>)> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (mut wins, mut ret) = (Vec::new(), 0.0);
     for j in 0..episodes {
-        let mut obs = env.reset(EVAL_SEED_BASE + j as u64, EVAL_SEED_BASE + j as u64)?;
+        let seed = seed_base + j as u64;
+        let mut obs = env.reset(seed, seed)?;
         on_step(env, j)?;
         let mut success = false;
         loop {
@@ -203,6 +235,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
     let mut next_eval = (state.frames / cfg.eval_every + 1) * cfg.eval_every;
     let mut next_ckpt = (state.frames / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
     let mut last_loss = None;
+    let mut best = BestPolicy::read(dir)?.filter(|b| b.frame <= state.frames);
     while state.frames < cfg.frames {
         let e = state.episodes;
         let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(e as u64));
@@ -254,8 +287,13 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
         bar.set_message(format!("{fps:.0} f/s R {:.1} succ {:.0}%", terms.total, 100.0 * rate));
         let last = state.frames >= cfg.frames;
         if state.frames >= next_eval || last {
-            let (rate, ret, _) = evaluate(&agent, &mut env, cfg.eval_episodes, |_, _| Ok(()))?;
+            let (rate, ret, _) = evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _| Ok(()))?;
             evals.push(EvalRow { frame: state.frames, success_rate: rate, mean_return: ret });
+            if best.as_ref().is_none_or(|b| b.beaten_by(rate, ret)) {
+                let b = BestPolicy { frame: state.frames, success_rate: rate, mean_return: ret };
+                save_best(dir, &agent, &b)?;
+                best = Some(b);
+            }
             next_eval = (state.frames / cfg.eval_every + 1) * cfg.eval_every;
             if !json {
                 let line = format!("frame {:>7}: eval success {:.0}% over {} episodes, mean return {:.2} ({:.0} frames/s)", state.frames, 100.0 * rate, cfg.eval_episodes, ret, fps);
@@ -271,6 +309,17 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
     }
     bar.finish_and_clear();
     Ok(TrainOutcome { state, evals, dir: dir.to_path_buf() })
+}
+
+/// Writes the networks to `dir/best`, then the record that says which they are.
+fn save_best(dir: &Path, agent: &Agent, best: &BestPolicy) -> Result<()> {
+    let b = dir.join("best");
+    std::fs::create_dir_all(&b).with_context(|| format!("cannot create {}", b.display()))?;
+    if !agent.is_finite() {
+        bail!("train-rl: a weight is not finite at frame {}; the last good checkpoint in {} is kept", best.frame, dir.display());
+    }
+    agent.save(&b)?;
+    write_atomic(b.join("best.json"), serde_json::to_string_pretty(best)?.as_bytes())
 }
 
 fn checkpoint(dir: &Path, agent: &Agent, replay: &Replay, state: &RlState, rows: &[EpisodeRow], evals: &[EvalRow]) -> Result<()> {
