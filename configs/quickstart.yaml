@@ -74,6 +74,7 @@ rl:
   action_repeat: 3         # Table 1
   episode_steps: 100       # the paper: episodes of at most 100 steps
   flow_horizon: 0          # env steps the generated flow spans (0: the mean expert episode of the flow model's dataset)
+  flow_clock: episode      # episode: step s matches flow frame s (T-1) / flow_horizon (the paper's) | subgoal: waits at the flow's onset until the grasp
   lookahead: 2             # the policy sees the generated flow k agent steps ahead
   keypoints: 128
   flow_checkpoint: null    # a train-flow run (pipeline: the run it just trained)
@@ -85,7 +86,7 @@ rl:
   pixels_size: 84
   # c: R_delta reaches 0 at half an image width. success: the paper's 1.0 equals the best
   # shaped step (alpha + beta), so releasing the mug on the plate was barely worth it.
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 2.0}
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 2.0, reach_open: false}
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99
   nstep: 3

@@ -1,6 +1,6 @@
-//! The Im2Flow2Act tasks beyond pick-n-place (opening, pouring, folding)
-//! and pivoting, against real MuJoCo: each task's success measure on
-//! hand-set states.
+//! The Im2Flow2Act tasks (pick-n-place's success test, opening, pouring,
+//! folding) and pivoting, against real MuJoCo: each task's success measure
+//! on hand-set states.
 
 use genflow::env::Env;
 use genflow::robots::RobotKind;
@@ -76,6 +76,28 @@ fn place_mug(env: &mut Env, c: [f64; 3], roll: f64) {
     q[a..a + 3].copy_from_slice(&c);
     q[a + 3..a + 7].copy_from_slice(&[(roll / 2.0).cos(), (roll / 2.0).sin(), 0.0, 0.0]);
     w.forward();
+}
+
+#[test]
+fn a_mug_on_the_plate_counts_only_standing() {
+    let mut env = Env::new("pick-n-place", RobotKind::Ur5).unwrap();
+    let plate = [0.5, 0.28, 0.005];
+    env.reset_to(&init(&[("mug", [0.6, -0.05, 0.045]), ("plate", plate)])).unwrap();
+    assert!(!env.phase().success, "the mug starts away from the plate");
+    // Standing on the plate (its top at 0.01 m), then leaning 20 degrees: success.
+    place_mug(&mut env, [plate[0], plate[1], 0.01 + 0.045], 0.0);
+    assert!(env.phase().success, "standing on the plate");
+    place_mug(&mut env, [plate[0], plate[1], 0.01 + 0.045], 20f64.to_radians());
+    assert!(env.phase().success, "leaning 20 degrees");
+    // Leaning 40 degrees, or lying on its side on the table beside the plate,
+    // is not: the lying mug's bottom is less than 0.03 m above the plate's top.
+    place_mug(&mut env, [plate[0], plate[1], 0.01 + 0.045], 40f64.to_radians());
+    assert!(!env.phase().success, "leaning 40 degrees");
+    place_mug(&mut env, [plate[0], plate[1] - 0.095, 0.033], 90f64.to_radians());
+    let w = env.world();
+    let above = w.site_pos(w.site_id("mug_bottom").unwrap())[2] - w.site_pos(w.site_id("plate_top").unwrap())[2];
+    assert!(above < 0.03, "lying down, the bottom is {above} m above the plate");
+    assert!(!env.phase().success, "lying on its side beside the plate");
 }
 
 #[test]

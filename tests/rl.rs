@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use genflow::config::Config;
 use genflow::diffusion::FlowGenerator;
 use genflow::nn::{device, ComputeDevice};
-use genflow::rl::{ActionSpace, FlowEnv, FlowSource, ObsKind, RewardKind};
+use genflow::rl::{ActionSpace, FlowClock, FlowEnv, FlowSource, ObsKind, RewardKind};
 use genflow::robots::RobotKind;
 use genflow::tasks::ExpertNoise;
 
@@ -318,6 +318,44 @@ fn the_expert_flow_source_is_the_experts_own_rollout() {
     assert!(moved > 0.05, "the expert's flow carries the mug {moved} image widths");
     let gap = env.observed_delta().squared_distance(&target).sqrt();
     assert!(gap < 1e-3, "the replayed expert ends {gap} image widths from its own flow's end");
+}
+
+#[test]
+fn the_subgoal_clock_waits_at_the_flows_onset_until_the_grasp() {
+    let mut c = tiny().rl;
+    c.flow_source = FlowSource::Expert;
+    c.flow_clock = FlowClock::Subgoal;
+    c.flow_checkpoint = Some(flow_model().to_path_buf());
+    c.action_space = ActionSpace::Full;
+    c.action_repeat = 1;
+    c.episode_steps = 100;
+    let generator = Rc::new(FlowGenerator::open(flow_model(), device(ComputeDevice::Flex, 0).unwrap()).unwrap());
+    let mut env = FlowEnv::new(&c, Some(generator)).unwrap();
+    // A robot that stays put never takes the mug: the clock stops where the flow starts to move.
+    env.reset(7, 0).unwrap();
+    let size = env.image_size() as f64;
+    let still = env.flow().unwrap().last_still_frame(size);
+    assert!(still + 1 < env.flow().unwrap().frames(), "the expert's flow moves (last still frame {still})");
+    let zero = vec![0.0f32; env.action_dim()];
+    for _ in 0..60 {
+        env.step(&zero).unwrap();
+    }
+    assert!(env.clock() < 60, "the clock waits: {}", env.clock());
+    assert_eq!(env.flow_frame(env.clock()), still);
+    assert_eq!(env.flow_frame(env.clock() + 1), still + 1, "it waits at the last step of the still frame");
+    // The expert takes the mug before its own flow moves, so its clock never waits.
+    env.reset(7, 0).unwrap();
+    let mut expert = env.env.expert(ExpertNoise::NONE, 7);
+    let mut steps = 0;
+    loop {
+        let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
+        let out = env.step(&a).unwrap();
+        steps += 1;
+        if out.success || out.done {
+            break;
+        }
+    }
+    assert_eq!(env.clock(), steps);
 }
 
 #[test]

@@ -79,6 +79,30 @@ pub enum ActionSpace {
     Position,
 }
 
+/// How episode steps map onto the generated flow's frames.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FlowClock {
+    /// The paper's: step s matches frame s (T - 1) / `flow_horizon`.
+    #[default]
+    Episode,
+    /// The same pace, but the clock waits at the generated flow's motion
+    /// onset (its first frame with the centroid moved) until the sub-goal
+    /// (grasp or contact) first holds: a policy that takes the object later
+    /// than the expert did is compared with the flow from where the object
+    /// starts to move, not with where the expert already had it.
+    Subgoal,
+}
+
+impl FlowClock {
+    pub fn name(self) -> &'static str {
+        match self {
+            FlowClock::Episode => "episode",
+            FlowClock::Subgoal => "subgoal",
+        }
+    }
+}
+
 /// Which of a run's policies `eval` (and `pipeline`) uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -115,6 +139,11 @@ pub struct RewardConfig {
     pub c: f64,
     /// Reward of a step in which the task is complete.
     pub success: f64,
+    /// Scale the reaching term by the gripper's opening (0 closed, 1 open):
+    /// the supplementary's "needs to open their gripper and reach the
+    /// grasping position", for grasping tasks. Off by default (contact tasks).
+    #[serde(default)]
+    pub reach_open: bool,
 }
 
 /// The noise model on the generated flow (supplementary 5.1).
@@ -149,6 +178,9 @@ pub struct RlConfig {
     pub flow_horizon: usize,
     /// The policy sees the generated flow this many agent steps ahead.
     pub lookahead: usize,
+    /// `episode` (default, the paper's) or `subgoal` (see `FlowClock`).
+    #[serde(default)]
+    pub flow_clock: FlowClock,
     /// Keypoints tracked and fed to the policy (32, 64 or 128).
     pub keypoints: usize,
     /// The flow model (a train-flow run); in `pipeline` it is the run just trained.

@@ -17,7 +17,7 @@ use image::{Rgb, RgbImage};
 use std::collections::HashMap;
 use std::rc::Rc;
 
-use super::config::{ActionSpace, FlowSource, ObsKind, RewardKind, RlConfig};
+use super::config::{ActionSpace, FlowClock, FlowSource, ObsKind, RewardKind, RlConfig};
 use super::noise::perturb;
 use super::replay::Obs;
 use super::reward::{r_delta, reward, DeltaFlow, RewardTerms};
@@ -46,7 +46,25 @@ impl EpisodeFlow {
     pub fn centroid(&self, k: usize) -> [f64; 2] {
         crate::flow::centroid(&self.tracks[k.min(self.frames() - 1)])
     }
+
+    /// The last frame before the centroid first moves more than
+    /// `ONSET_WIDTHS` image widths from where it starts (the last frame if it never does).
+    pub fn last_still_frame(&self, size: f64) -> usize {
+        let c0 = self.centroid(0);
+        (1..self.frames())
+            .find(|&k| {
+                let c = self.centroid(k);
+                (c[0] - c0[0]).hypot(c[1] - c0[1]) > ONSET_WIDTHS * size
+            })
+            .map(|k| k - 1)
+            .unwrap_or(self.frames() - 1)
+    }
 }
+
+/// How far (image widths) the generated centroid moves before the flow
+/// counts as started, for `flow_clock: subgoal` (2.6 px at 128 px; a carry
+/// is 0.3 to 0.5 widths).
+pub const ONSET_WIDTHS: f64 = 0.02;
 
 /// What one agent step reports.
 #[derive(Clone, Debug)]
@@ -78,6 +96,12 @@ pub struct FlowEnv {
     now: Vec<[f64; 2]>,
     centroid_3d: [f64; 3],
     steps: usize,
+    /// Environment steps on the flow's clock (`flow_clock`): the steps
+    /// taken, or fewer while it waits for the sub-goal.
+    clock: usize,
+    /// The step the clock waits at until the sub-goal first holds (`subgoal` clock).
+    wait_at: usize,
+    subgoal_seen: bool,
     action_dim: usize,
     /// A second environment for the `expert` flow source's rollouts.
     expert_env: Option<Env>,
@@ -130,6 +154,9 @@ impl FlowEnv {
             now: Vec::new(),
             centroid_3d: [0.0; 3],
             steps: 0,
+            clock: 0,
+            wait_at: 0,
+            subgoal_seen: false,
             action_dim,
             expert_env: None,
         })
@@ -198,6 +225,8 @@ impl FlowEnv {
     pub fn reset(&mut self, seed: u64, noise_seed: u64) -> Result<Obs> {
         self.env.reset(seed)?;
         self.steps = 0;
+        self.clock = 0;
+        self.subgoal_seen = false;
         let frame = self.env.render(&mut self.renderer, true)?;
         let seg = self.env.segment(&mut self.renderer)?;
         let flow = self.episode_flow(seed, &frame, &seg)?;
@@ -232,6 +261,11 @@ impl FlowEnv {
             perturb(&mut f.tracks, &self.cfg.noise, self.cfg.image_size, noise_seed);
             f
         });
+        self.wait_at = match &self.flow {
+            // The largest step that still maps onto the last still frame.
+            Some(f) if f.frames() > 1 => ((f.last_still_frame(self.cfg.image_size as f64) as f64 + 0.5) * self.cfg.flow_horizon as f64 / (f.frames() - 1) as f64).ceil() as usize - 1,
+            _ => 0,
+        };
         self.observe()
     }
 
@@ -255,7 +289,12 @@ impl FlowEnv {
         Ok(pts.iter().zip(&self.now).map(|(p, last)| if p.u.is_finite() && p.v.is_finite() { [p.u as f64, p.v as f64] } else { *last }).collect())
     }
 
-    /// The flow frame matching environment step `s`.
+    /// The flow's clock now, in environment steps (see `FlowClock`).
+    pub fn clock(&self) -> usize {
+        self.clock
+    }
+
+    /// The flow frame matching step `s` of the flow's clock.
     pub fn flow_frame(&self, s: usize) -> usize {
         let t = self.flow.as_ref().map(|f| f.frames()).unwrap_or(1);
         ((s as f64 * (t - 1) as f64 / self.cfg.flow_horizon as f64).round() as usize).min(t - 1)
@@ -300,6 +339,10 @@ impl FlowEnv {
             let info = self.env.step(&full)?;
             after(&mut self.env, &full, &info)?;
             self.steps += 1;
+            self.subgoal_seen |= info.phase.subgoal;
+            if self.cfg.flow_clock == FlowClock::Episode || self.subgoal_seen || self.clock < self.wait_at {
+                self.clock += 1;
+            }
             let last_inner = k + 1 == self.cfg.action_repeat || self.steps >= self.cfg.episode_steps;
             if self.learned.is_none() {
                 self.now = self.tracked(Some(&self.now));
@@ -307,10 +350,11 @@ impl FlowEnv {
                 self.now = self.track_learned()?;
             }
             let match_ = match &self.flow {
-                Some(f) if self.cfg.reward == RewardKind::Genflow => r_delta(&self.observed_delta(), &f.delta(self.flow_frame(self.steps), size), self.cfg.reward_params.c),
+                Some(f) if self.cfg.reward == RewardKind::Genflow => r_delta(&self.observed_delta(), &f.delta(self.flow_frame(self.clock), size), self.cfg.reward_params.c),
                 _ => 0.0,
             };
-            terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &info.phase, match_));
+            let opening = self.env.robot().gripper_opening(self.env.world());
+            terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &info.phase, match_, opening));
             success |= info.phase.success;
         }
         let done = self.steps >= self.cfg.episode_steps;
@@ -332,7 +376,7 @@ impl FlowEnv {
                 let mut o = robot;
                 o.extend(self.normalised(crate::flow::centroid(&self.now)));
                 o.extend(self.observed_delta().to_vec().map(|v| v as f32));
-                let ahead = self.flow_frame(self.steps + self.cfg.lookahead * self.cfg.action_repeat);
+                let ahead = self.flow_frame(self.clock + self.cfg.lookahead * self.cfg.action_repeat);
                 match &self.flow {
                     Some(f) => {
                         o.extend(self.normalised(f.centroid(ahead)));
@@ -397,7 +441,7 @@ impl FlowEnv {
         let mut img = RgbImage::from_raw(s, s, frame.rgb).expect("S x S x 3");
         let r = (s as i32 / 128).max(1);
         if let Some(f) = &self.flow {
-            for p in &f.tracks[self.flow_frame(self.steps)] {
+            for p in &f.tracks[self.flow_frame(self.clock)] {
                 imageproc::drawing::draw_filled_circle_mut(&mut img, (p[0] as i32, p[1] as i32), r, Rgb([255, 220, 0]));
             }
         }

@@ -13,7 +13,7 @@ mod reward;
 mod train;
 
 pub use agent::{random_shift, Agent, AgentConfig, UpdateMetrics};
-pub use config::{ActionSpace, FlowSource, NoiseConfig, ObsKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
+pub use config::{ActionSpace, FlowClock, FlowSource, NoiseConfig, ObsKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
 pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};
 pub use noise::{perturb, PAPER_SETTINGS};
 pub use replay::{Batch, Episode, Obs, Replay};

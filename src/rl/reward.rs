@@ -2,7 +2,7 @@
 //!
 //! | phase | reward |
 //! |---|---|
-//! | approach | alpha * (1 - tanh(tau * d_grip)) |
+//! | approach | alpha * (1 - tanh(tau * d_grip)), times the gripper's opening with `reach_open` |
 //! | sub-goal holds (grasp or contact) | alpha + beta * R_delta(t) |
 //! | task complete | `success` (1.0) |
 //!
@@ -77,8 +77,9 @@ impl RewardTerms {
 }
 
 /// The reward of one environment step in `phase`, with `r_delta` the
-/// flow match of this step (ignored by the kinds without the flow term).
-pub fn reward(kind: RewardKind, p: &RewardConfig, phase: &Phase, r_delta: f64) -> RewardTerms {
+/// flow match of this step (ignored by the kinds without the flow term) and
+/// `opening` the gripper's opening in [0, 1] (used with `reach_open`).
+pub fn reward(kind: RewardKind, p: &RewardConfig, phase: &Phase, r_delta: f64, opening: f64) -> RewardTerms {
     let mut t = RewardTerms::default();
     if phase.success {
         t.success = p.success;
@@ -89,7 +90,8 @@ pub fn reward(kind: RewardKind, p: &RewardConfig, phase: &Phase, r_delta: f64) -
             t.flow = p.beta * r_delta;
         }
     } else {
-        t.reach = p.alpha * (1.0 - (p.tau * phase.d_grip).tanh());
+        let open = if p.reach_open { opening.clamp(0.0, 1.0) } else { 1.0 };
+        t.reach = p.alpha * (1.0 - (p.tau * phase.d_grip).tanh()) * open;
     }
     t.total = t.reach + t.subgoal + t.flow + t.success;
     t
@@ -100,22 +102,27 @@ mod tests {
     use super::*;
 
     fn params() -> RewardConfig {
-        RewardConfig { alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0 }
+        RewardConfig { alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0, reach_open: false }
     }
 
     #[test]
     fn the_phases_give_the_papers_values() {
         let p = params();
         let approach = Phase { d_grip: 0.1, subgoal: false, success: false };
-        let r = reward(RewardKind::Genflow, &p, &approach, 1.0);
-        assert!((r.total - 0.25 * (1.0 - 1f64.tanh())).abs() < 1e-12);
+        let r = reward(RewardKind::Genflow, &p, &approach, 1.0, 0.0);
+        assert!((r.total - 0.25 * (1.0 - 1f64.tanh())).abs() < 1e-12, "the opening counts only with reach_open");
+        // With reach_open, a half-closed gripper earns half the reaching term, a closed one none.
+        let open = RewardConfig { reach_open: true, ..params() };
+        assert!((reward(RewardKind::Genflow, &open, &approach, 1.0, 0.5).total - 0.5 * r.total).abs() < 1e-12);
+        assert_eq!(reward(RewardKind::TaskDense, &open, &approach, 1.0, 0.0).total, 0.0);
         let grasped = Phase { d_grip: 0.0, subgoal: true, success: false };
-        assert!((reward(RewardKind::Genflow, &p, &grasped, 0.5).total - (0.25 + 0.375)).abs() < 1e-12);
-        assert!((reward(RewardKind::TaskDense, &p, &grasped, 0.5).total - 0.25).abs() < 1e-12);
-        assert_eq!(reward(RewardKind::Sparse, &p, &grasped, 0.5).total, 0.0);
+        assert!((reward(RewardKind::Genflow, &p, &grasped, 0.5, 0.6).total - (0.25 + 0.375)).abs() < 1e-12);
+        assert!((reward(RewardKind::Genflow, &open, &grasped, 0.5, 0.6).total - (0.25 + 0.375)).abs() < 1e-12, "a grasp needs no open gripper");
+        assert!((reward(RewardKind::TaskDense, &p, &grasped, 0.5, 0.6).total - 0.25).abs() < 1e-12);
+        assert_eq!(reward(RewardKind::Sparse, &p, &grasped, 0.5, 0.6).total, 0.0);
         let done = Phase { d_grip: 0.0, subgoal: false, success: true };
         for k in [RewardKind::Genflow, RewardKind::Sparse, RewardKind::TaskDense] {
-            assert_eq!(reward(k, &p, &done, 0.0).total, 1.0);
+            assert_eq!(reward(k, &p, &done, 0.0, 1.0).total, 1.0);
         }
     }
 

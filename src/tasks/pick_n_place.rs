@@ -2,7 +2,11 @@
 //! Ranges: mug x in [0.42, 0.76], y in [-0.10, 0.02]; plate x in
 //! [0.42, 0.65], y in [0.24, 0.32]; the two at least 0.15 m apart.
 //! Success: mug within 0.1 m of the plate (xy), resting on it (its bottom
-//! less than 0.03 m above the plate's top) and released.
+//! less than 0.03 m above the plate's top), standing (its axis within 30
+//! degrees of vertical) and released. Without the standing test a mug
+//! knocked over on the table within 0.1 m of the plate counted: lying on
+//! its side, its bottom site is 0.023 m above the plate's top. RL policies
+//! learned to push the mug over there instead of carrying it.
 
 use nalgebra::UnitQuaternion;
 use rand::Rng;
@@ -29,6 +33,8 @@ const PLATE_HALF_HEIGHT: f64 = 0.005;
 const MIN_SEPARATION: f64 = 0.15;
 const SUCCESS_XY: f64 = 0.1;
 const SUCCESS_Z: f64 = 0.03;
+/// cos(30 degrees): the mug's axis against the vertical.
+const SUCCESS_UPRIGHT: f64 = 0.866_025_403_784_438_6;
 
 fn scene(robot: RobotKind) -> PathBuf {
     asset(&format!("scenes/pick_n_place_{}.xml", robot.name()))
@@ -103,7 +109,9 @@ impl Task for PickNPlace {
         let grasped = robot.is_grasping(world, self.mug);
         let above = world.site_pos(self.mug_bottom)[2] - world.site_pos(self.plate_top)[2];
         let near = dist_xy(mug, world.body_pos(self.plate)) < SUCCESS_XY;
-        Phase { d_grip: dist(ee, mug), subgoal: grasped, success: near && above < SUCCESS_Z && !grasped }
+        // Row-major rotation: element 8 is the world z of the mug's axis.
+        let standing = world.body_mat(self.mug)[8] > SUCCESS_UPRIGHT;
+        Phase { d_grip: dist(ee, mug), subgoal: grasped, success: near && above < SUCCESS_Z && standing && !grasped }
     }
 
     fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
