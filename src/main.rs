@@ -196,6 +196,10 @@ enum Command {
         /// `--sweep noise`: no noise and the paper's four settings.
         #[arg(long, value_parser = ["noise"])]
         sweep: Option<String>,
+        /// Which starts: `held-out` (reset seeds from 1,000,000) or `training`
+        /// (the run's own training starts, to see how much it overfits them).
+        #[arg(long, value_enum, default_value = "held-out")]
+        starts: genflow::rl::EvalStarts,
         #[arg(long, value_enum, default_value = "flex")]
         device: genflow::nn::ComputeDevice,
         #[command(flatten)]
@@ -513,10 +517,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Eval { command: Some(EvalCommand::Flow { checkpoint, dataset, seed, device }), common, .. } => {
             commands::flow::eval(&checkpoint, &dataset, seed, device, common.json).map(|_| ())
         }
-        Command::Eval { command: None, checkpoint, episodes, noise, sweep, device, common } => {
+        Command::Eval { command: None, checkpoint, episodes, noise, sweep, starts, device, common } => {
             let Some(checkpoint) = checkpoint else { anyhow::bail!("eval: give --checkpoint runs/NAME (a train-rl run), or use `eval flow` / `eval tracker`") };
             let noise = noise.as_deref().map(commands::rl::parse_noise).transpose()?;
-            commands::rl::eval_policy(&checkpoint, episodes, noise, sweep.is_some(), device, common.json).map(|_| ())
+            commands::rl::eval_policy(&checkpoint, episodes, noise, sweep.is_some(), starts, device, common.json).map(|_| ())
         }
         Command::TrainRl { rl, out, seed, device, common } => {
             let cfg = Config::load(common.config.as_deref())?;

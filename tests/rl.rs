@@ -286,6 +286,13 @@ fn the_best_policy_is_kept_and_eval_uses_it() {
     let ev = ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1", "--json"]);
     let v: serde_json::Value = serde_json::from_str(ev.trim()).unwrap();
     assert_eq!(v["policy"]["select"].as_str(), Some("last"), "{v}");
+    assert_eq!(v["starts"].as_str(), Some("held-out"));
+    // --starts training replays the run's own training starts (a fixed set of 2 here).
+    let ev = ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "2", "--starts", "training", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(ev.trim()).unwrap();
+    assert_eq!(v["starts"].as_str(), Some("training"), "{v}");
+    let err = genflow(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "3", "--starts", "training"]);
+    assert!(!err.status.success() && String::from_utf8_lossy(&err.stderr).contains("only 2 training starts"), "{}", String::from_utf8_lossy(&err.stderr));
 }
 
 #[test]

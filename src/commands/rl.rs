@@ -170,6 +170,8 @@ pub struct EvalRow {
 pub struct EvalSummary {
     pub checkpoint: String,
     pub episodes: usize,
+    /// `held-out` or `training` starts.
+    pub starts: rl::EvalStarts,
     pub rows: Vec<EvalRow>,
     pub gif: Option<String>,
     /// The networks evaluated.
@@ -194,7 +196,7 @@ pub fn parse_noise(s: &str) -> Result<(f64, f64)> {
     Ok((g, d))
 }
 
-pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep: bool, kind: ComputeDevice, json: bool) -> Result<EvalSummary> {
+pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep: bool, starts: rl::EvalStarts, kind: ComputeDevice, json: bool) -> Result<EvalSummary> {
     if episodes == 0 {
         bail!("--episodes: expected at least 1");
     }
@@ -209,14 +211,19 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
     let mut rows = Vec::new();
     let mut gif = None;
     let mut policy = None;
-    let base = read_run_config(dir)?.rl.noise;
+    let trained = read_run_config(dir)?.rl;
+    if starts == rl::EvalStarts::Training && trained.train_starts > 0 && episodes > trained.train_starts {
+        bail!("--episodes {episodes}: {} has only {} training starts (rl.train_starts)", dir.display(), trained.train_starts);
+    }
+    let base = trained.noise;
     for (i, (name, g, d)) in settings.iter().enumerate() {
         let n = if name == "as trained" { base } else { NoiseConfig { gauss: *g, drift: *d, base_px_480: base.base_px_480 } };
         let mut p = load_policy(dir, kind, Some(n))?;
         let mut frames: Vec<Vec<u8>> = Vec::new();
         let record = i == 0;
         policy = Some(p.chosen.clone());
-        let (rate, ret, _) = rl::evaluate(&p.agent, &mut p.env, episodes, rl::EVAL_SEED_BASE, |env, ep| {
+        let seed_base = starts.seed_base(&p.cfg.rl);
+        let (rate, ret, _) = rl::evaluate(&p.agent, &mut p.env, episodes, seed_base, |env, ep| {
             if record && ep == 0 {
                 frames.push(env.overlay_frame()?);
             }
@@ -231,13 +238,17 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
         rows.push(EvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret });
     }
     let policy = policy.expect("at least one setting");
-    let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, rows, gif, policy };
+    let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, starts, rows, gif, policy };
     emit(&s, json, |s| {
         let which = match &s.policy.best {
             Some(b) => format!("the best policy (frame {}, {:.0}% at its training evaluation)", b.frame, 100.0 * b.success_rate),
             None => "the last policy".into(),
         };
-        let mut t = format!("{} ({which}) over {} episodes\n{:<12} {:>6} {:>6} {:>9} {:>12}\n", s.checkpoint, s.episodes, "noise", "gauss", "drift", "success", "mean return");
+        let from = match s.starts {
+            rl::EvalStarts::HeldOut => "held-out starts",
+            rl::EvalStarts::Training => "its training starts",
+        };
+        let mut t = format!("{} ({which}) over {} episodes from {from}\n{:<12} {:>6} {:>6} {:>9} {:>12}\n", s.checkpoint, s.episodes, "noise", "gauss", "drift", "success", "mean return");
         for r in &s.rows {
             t.push_str(&format!("{:<12} {:>6.1} {:>6.1} {:>8.0}% {:>12.2}\n", r.setting, r.gauss, r.drift, 100.0 * r.success_rate, r.mean_return));
         }

@@ -18,4 +18,4 @@ pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};
 pub use noise::{perturb, PAPER_SETTINGS};
 pub use replay::{Batch, Episode, Obs, Replay};
 pub use reward::{r_delta, reward, DeltaFlow, RewardTerms};
-pub use train::{agent_config, evaluate, make_env, train, train_seed, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EVAL_SEED_BASE, SELECT_SEED_BASE};
+pub use train::{agent_config, evaluate, make_env, train, train_seed, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EvalStarts, EVAL_SEED_BASE, SELECT_SEED_BASE};

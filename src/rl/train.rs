@@ -31,6 +31,32 @@ pub const EVAL_SEED_BASE: u64 = 1_000_000;
 /// unbiased by the choice.
 pub const SELECT_SEED_BASE: u64 = 2_000_000;
 
+/// Which starts `eval` runs a policy from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum EvalStarts {
+    /// Starts no training episode saw (reset seeds from `EVAL_SEED_BASE`).
+    #[default]
+    HeldOut,
+    /// The run's own training starts (0, 1, ... of `train_starts`; with
+    /// fresh starts, the first training episodes' ones).
+    Training,
+}
+
+impl EvalStarts {
+    /// The reset seed of the first evaluation episode.
+    pub fn seed_base(self, cfg: &RlConfig) -> u64 {
+        match self {
+            EvalStarts::HeldOut => EVAL_SEED_BASE,
+            EvalStarts::Training if cfg.train_starts > 0 => 0,
+            EvalStarts::Training => FRESH_SEED_BASE,
+        }
+    }
+}
+
+/// Reset seeds of training episodes with fresh starts (`train_starts: 0`).
+const FRESH_SEED_BASE: u64 = 100_000;
+
 /// The evaluation during training that chose the `best` policy
 /// (`best/best.json` beside its networks).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -99,7 +125,7 @@ pub struct RunConfig {
 /// The reset seed of training episode `episode`.
 pub fn train_seed(cfg: &RlConfig, seed: u64, episode: usize) -> u64 {
     if cfg.train_starts == 0 {
-        return 100_000 + episode as u64;
+        return FRESH_SEED_BASE + episode as u64;
     }
     ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9).wrapping_add(episode as u64)).random_range(0..cfg.train_starts as u64)
 }
