@@ -81,6 +81,7 @@ impl Config {
             return Err(anyhow!("envs.expert_noise_*: expected non-negative numbers"));
         }
         self.validate_collect()?;
+        self.flow.model.conditioning.validate()?;
         self.tracker.validate()?;
         self.rl.validate()
     }

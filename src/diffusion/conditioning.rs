@@ -34,6 +34,27 @@ pub struct ConditioningConfig {
     pub image_stem: usize,
 }
 
+impl ConditioningConfig {
+    /// Checks the sizes that the encoders need (config keys under `flow.model.conditioning`).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        for (key, v) in [("dim", self.dim), ("vocab", self.vocab), ("max_words", self.max_words), ("patch", self.patch), ("keypoint_stride", self.keypoint_stride)] {
+            if v == 0 {
+                anyhow::bail!("flow.model.conditioning.{key}: expected at least 1, got 0");
+            }
+        }
+        let step = 1usize.checked_shl(self.image_stem as u32).filter(|s| *s <= self.patch);
+        if step.is_none_or(|s| self.patch % s != 0) {
+            anyhow::bail!(
+                "flow.model.conditioning.image_stem: {} stride-2 layers need a patch divisible by 2^{}, but patch is {}",
+                self.image_stem,
+                self.image_stem,
+                self.patch
+            );
+        }
+        Ok(())
+    }
+}
+
 /// genflow's tokenizer: lower-cased words (letters and digits), each hashed
 /// (FNV-1a) into `vocab - 1` buckets; id 0 pads.
 pub fn tokenize(text: &str, vocab: usize, max_words: usize) -> Vec<i64> {
@@ -166,6 +187,19 @@ impl Conditioning {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_image_stem_needs_a_patch_divisible_by_its_strides() {
+        let cfg = |patch, image_stem| ConditioningConfig { dim: 32, vocab: 256, max_words: 8, patch, keypoint_stride: 4, image_stem };
+        for (patch, stem) in [(16, 0), (16, 2), (16, 4), (12, 2), (1, 0)] {
+            assert!(cfg(patch, stem).validate().is_ok(), "patch {patch}, stem {stem}");
+        }
+        for (patch, stem) in [(16, 5), (12, 3), (6, 2), (16, 70)] {
+            let e = cfg(patch, stem).validate().unwrap_err().to_string();
+            assert!(e.contains("flow.model.conditioning.image_stem") && e.contains(&format!("patch is {patch}")), "{e}");
+        }
+        assert!(cfg(0, 0).validate().unwrap_err().to_string().contains("conditioning.patch"));
+    }
 
     #[test]
     fn tokenizer_is_word_level_and_padded() {
