@@ -143,7 +143,7 @@ pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) 
 pub struct ChosenPolicy {
     pub dir: PathBuf,
     /// `last`, or `best` with the training evaluation that chose it.
-    pub select: String,
+    pub select: rl::PolicySelect,
     pub best: Option<rl::BestPolicy>,
 }
 
@@ -151,10 +151,10 @@ pub struct ChosenPolicy {
 pub fn chosen_policy(dir: &Path, cfg: &RlConfig) -> Result<ChosenPolicy> {
     if cfg.select == rl::PolicySelect::Best {
         if let Some(b) = rl::BestPolicy::read(dir)? {
-            return Ok(ChosenPolicy { dir: dir.join("best"), select: "best".into(), best: Some(b) });
+            return Ok(ChosenPolicy { dir: dir.join("best"), select: rl::PolicySelect::Best, best: Some(b) });
         }
     }
-    Ok(ChosenPolicy { dir: dir.to_path_buf(), select: "last".into(), best: None })
+    Ok(ChosenPolicy { dir: dir.to_path_buf(), select: rl::PolicySelect::Last, best: None })
 }
 
 #[derive(Serialize)]

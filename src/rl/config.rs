@@ -94,15 +94,6 @@ pub enum FlowClock {
     Subgoal,
 }
 
-impl FlowClock {
-    pub fn name(self) -> &'static str {
-        match self {
-            FlowClock::Episode => "episode",
-            FlowClock::Subgoal => "subgoal",
-        }
-    }
-}
-
 /// Which of a run's policies `eval` (and `pipeline`) uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -115,15 +106,6 @@ pub enum PolicySelect {
     /// evaluations run on their own starts, apart from `eval`'s held-out
     /// ones, so that the choice does not bias the final figure.
     Best,
-}
-
-impl PolicySelect {
-    pub fn name(self) -> &'static str {
-        match self {
-            PolicySelect::Last => "last",
-            PolicySelect::Best => "best",
-        }
-    }
 }
 
 /// The constants of the phase reward (TASKS.md).

@@ -337,21 +337,34 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
     Ok(TrainOutcome { state, evals, dir: dir.to_path_buf() })
 }
 
-/// Writes the networks to `dir/best`, then the record that says which they are.
-fn save_best(dir: &Path, agent: &Agent, best: &BestPolicy) -> Result<()> {
-    let b = dir.join("best");
-    std::fs::create_dir_all(&b).with_context(|| format!("cannot create {}", b.display()))?;
+/// Fails (keeping what is on disk) when a weight of the agent is not finite.
+fn ensure_finite(agent: &Agent, frame: usize, dir: &Path) -> Result<()> {
     if !agent.is_finite() {
-        bail!("train-rl: a weight is not finite at frame {}; the last good checkpoint in {} is kept", best.frame, dir.display());
+        bail!("train-rl: a weight is not finite at frame {frame}; the last good checkpoint in {} is kept", dir.display());
     }
-    agent.save(&b)?;
-    write_atomic(b.join("best.json"), serde_json::to_string_pretty(best)?.as_bytes())
+    Ok(())
+}
+
+/// Writes the networks and the record that says which they are into
+/// `dir/best.new`, then puts that folder in the place of `dir/best`, so
+/// that `best/` never holds networks and a record of different evaluations.
+fn save_best(dir: &Path, agent: &Agent, best: &BestPolicy) -> Result<()> {
+    ensure_finite(agent, best.frame, dir)?;
+    let (new, b) = (dir.join("best.new"), dir.join("best"));
+    if new.exists() {
+        std::fs::remove_dir_all(&new).with_context(|| format!("cannot remove {}", new.display()))?;
+    }
+    std::fs::create_dir_all(&new).with_context(|| format!("cannot create {}", new.display()))?;
+    agent.save(&new)?;
+    write_atomic(new.join("best.json"), serde_json::to_string_pretty(best)?.as_bytes())?;
+    if b.exists() {
+        std::fs::remove_dir_all(&b).with_context(|| format!("cannot remove {}", b.display()))?;
+    }
+    std::fs::rename(&new, &b).with_context(|| format!("cannot rename {} to {}", new.display(), b.display()))
 }
 
 fn checkpoint(dir: &Path, agent: &Agent, replay: &Replay, state: &RlState, rows: &[EpisodeRow], evals: &[EvalRow]) -> Result<()> {
-    if !agent.is_finite() {
-        bail!("train-rl: a weight is not finite at frame {}; the last good checkpoint in {} is kept", state.frames, dir.display());
-    }
+    ensure_finite(agent, state.frames, dir)?;
     agent.save(dir)?;
     replay.save(&dir.join("replay.npz"))?;
     write_csv(&dir.join("train.csv"), rows)?;
