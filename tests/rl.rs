@@ -295,29 +295,42 @@ fn the_best_policy_is_kept_and_eval_uses_it() {
     assert!(!err.status.success() && String::from_utf8_lossy(&err.stderr).contains("only 2 training starts"), "{}", String::from_utf8_lossy(&err.stderr));
 }
 
-#[test]
-fn the_expert_flow_source_is_the_experts_own_rollout() {
-    // The target flow of `--flow-source expert` comes from the scripted
-    // expert (no noise) from the same start: replaying that expert in the
-    // RL env ends exactly where the target flow ends.
+/// The tiny RL env with the expert's own flow as the target, one env step per action.
+fn expert_flow_env(clock: FlowClock) -> FlowEnv {
     let mut c = tiny().rl;
     c.flow_source = FlowSource::Expert;
+    c.flow_clock = clock;
     c.flow_checkpoint = Some(flow_model().to_path_buf());
     c.action_space = ActionSpace::Full;
     c.action_repeat = 1;
     c.episode_steps = 100;
     let generator = Rc::new(FlowGenerator::open(flow_model(), device(ComputeDevice::Flex, 0).unwrap()).unwrap());
-    let mut env = FlowEnv::new(&c, Some(generator)).unwrap();
-    env.reset(7, 0).unwrap();
-    let mut expert = env.env.expert(ExpertNoise::NONE, 7);
+    FlowEnv::new(&c, Some(generator)).unwrap()
+}
+
+/// Resets to start `seed` and replays the scripted expert (no noise) up to
+/// its first success or the time limit; the env steps taken.
+fn replay_expert(env: &mut FlowEnv, seed: u64) -> usize {
+    env.reset(seed, 0).unwrap();
+    let mut expert = env.env.expert(ExpertNoise::NONE, seed);
+    let mut steps = 0;
     loop {
         let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
         let out = env.step(&a).unwrap();
-        // The expert's rollout ends at its first success.
+        steps += 1;
         if out.success || out.done {
-            break;
+            return steps;
         }
     }
+}
+
+#[test]
+fn the_expert_flow_source_is_the_experts_own_rollout() {
+    // The target flow of `--flow-source expert` comes from the scripted
+    // expert (no noise) from the same start: replaying that expert in the
+    // RL env ends exactly where the target flow ends.
+    let mut env = expert_flow_env(FlowClock::Episode);
+    replay_expert(&mut env, 7);
     let flow = env.flow().unwrap();
     let size = env.image_size() as f64;
     let target = flow.delta(flow.frames() - 1, size);
@@ -329,15 +342,7 @@ fn the_expert_flow_source_is_the_experts_own_rollout() {
 
 #[test]
 fn the_subgoal_clock_waits_at_the_flows_onset_until_the_grasp() {
-    let mut c = tiny().rl;
-    c.flow_source = FlowSource::Expert;
-    c.flow_clock = FlowClock::Subgoal;
-    c.flow_checkpoint = Some(flow_model().to_path_buf());
-    c.action_space = ActionSpace::Full;
-    c.action_repeat = 1;
-    c.episode_steps = 100;
-    let generator = Rc::new(FlowGenerator::open(flow_model(), device(ComputeDevice::Flex, 0).unwrap()).unwrap());
-    let mut env = FlowEnv::new(&c, Some(generator)).unwrap();
+    let mut env = expert_flow_env(FlowClock::Subgoal);
     // A robot that stays put never takes the mug: the clock stops where the flow starts to move.
     env.reset(7, 0).unwrap();
     let size = env.image_size() as f64;
@@ -351,17 +356,7 @@ fn the_subgoal_clock_waits_at_the_flows_onset_until_the_grasp() {
     assert_eq!(env.flow_frame(env.clock()), still);
     assert_eq!(env.flow_frame(env.clock() + 1), still + 1, "it waits at the last step of the still frame");
     // The expert takes the mug before its own flow moves, so its clock never waits.
-    env.reset(7, 0).unwrap();
-    let mut expert = env.env.expert(ExpertNoise::NONE, 7);
-    let mut steps = 0;
-    loop {
-        let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
-        let out = env.step(&a).unwrap();
-        steps += 1;
-        if out.success || out.done {
-            break;
-        }
-    }
+    let steps = replay_expert(&mut env, 7);
     assert_eq!(env.clock(), steps);
 }
 
