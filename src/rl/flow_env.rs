@@ -353,7 +353,8 @@ impl FlowEnv {
                 Some(f) if self.cfg.reward == RewardKind::Genflow => r_delta(&self.observed_delta(), &f.delta(self.flow_frame(self.clock), size), self.cfg.reward_params.c),
                 _ => 0.0,
             };
-            let opening = self.env.robot().gripper_opening(self.env.world());
+            // The opening only matters to the reaching term with `reach_open`.
+            let opening = if self.cfg.reward_params.reach_open { self.env.robot().gripper_opening(self.env.world()) } else { 1.0 };
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &info.phase, match_, opening));
             success |= info.phase.success;
         }
