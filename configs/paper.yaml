@@ -103,6 +103,8 @@ rl:
   eval_episodes: 20
   checkpoint_every: 20000
   select: best             # eval uses the policy of the best training evaluation (its own starts), not the last
+  action_scale: 1.0        # the policy's translation times this (below 1: less per decision; 1: the robot's own scale)
+  demo_resets: 0.0         # share of training episodes started partway through the scripted expert's rollout (0: the paper's resets)
 tracker:
   model:
     channels: 128          # CoTracker: 128-D stride-4 features, 4 levels, radius 3

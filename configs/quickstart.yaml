@@ -108,6 +108,8 @@ rl:
   eval_episodes: 10
   checkpoint_every: 10000
   select: best             # eval uses the policy of the best training evaluation (its own starts), not the last
+  action_scale: 1.0        # the policy's translation times this (below 1: less per decision; 1: the robot's own scale)
+  demo_resets: 0.0         # share of training episodes started partway through the scripted expert's rollout (0: the paper's resets)
 tracker:
   model:
     channels: 48           # stride-4 feature width

@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use genflow::config::Config;
 use genflow::diffusion::FlowGenerator;
 use genflow::nn::{device, ComputeDevice};
-use genflow::rl::{ActionSpace, FlowClock, FlowEnv, FlowSource, ObsKind, RewardKind};
+use genflow::rl::{ActionSpace, FlowClock, FlowEnv, FlowSource, Obs, ObsKind, RewardKind};
 use genflow::robots::RobotKind;
 use genflow::tasks::ExpertNoise;
 
@@ -361,6 +361,63 @@ fn the_subgoal_clock_waits_at_the_flows_onset_until_the_grasp() {
 }
 
 #[test]
+fn a_demo_reset_starts_where_the_expert_is_after_that_share_of_its_steps() {
+    // rl.demo_resets: the expert (no noise) acts for a share of the steps it
+    // needs to complete the task, and the episode goes on from there as if
+    // the policy had taken those steps: same state, clock and observation.
+    let mut env = expert_flow_env(FlowClock::Episode);
+    let total = replay_expert(&mut env, 7);
+    assert!(total > 10, "the expert needs {total} steps");
+    let (obs, none) = env.reset_on_demo(7, 0, 0.0).unwrap();
+    assert_eq!((none, env.clock()), (0, 0));
+    assert_eq!(obs, env.reset(7, 0).unwrap(), "a share of 0 is a plain reset");
+
+    let (demo, half) = env.reset_on_demo(7, 0, 0.5).unwrap();
+    assert_eq!(half, total / 2);
+    assert_eq!(env.clock(), half);
+    let demo_delta = env.observed_delta();
+    // The same steps taken through the env's own step.
+    let mut stepped = env.reset(7, 0).unwrap();
+    let mut expert = env.env.expert(ExpertNoise::NONE, 7);
+    for _ in 0..half {
+        let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
+        stepped = env.step(&a).unwrap().obs;
+    }
+    // (The policy's actions are f32, the expert's f64: equal to rounding.)
+    let (Obs::Vector(a), Obs::Vector(b)) = (&demo, &stepped) else { panic!("vector observations") };
+    let gap = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(a.len() == b.len() && gap < 1e-3, "the observation after a demo reset of {half} steps differs by {gap}");
+    assert!(env.observed_delta().squared_distance(&demo_delta).sqrt() < 1e-3);
+
+    // Near the whole share, it still stops one step before the task is complete.
+    let (_, last) = env.reset_on_demo(7, 0, 0.999_999).unwrap();
+    assert_eq!(last, total - 1);
+    assert!(!env.env.phase().success, "a demo reset never starts in success");
+}
+
+#[test]
+fn the_action_scale_shrinks_the_policys_translation() {
+    // rl.action_scale multiplies the translation before the robot: a
+    // saturated step moves the UR5's tool by the scale times its full move.
+    let moved = |scale: f64| {
+        let mut c = tiny().rl;
+        c.robot = RobotKind::Ur5;
+        c.reward = RewardKind::Sparse;
+        c.obs = ObsKind::State;
+        c.action_repeat = 1;
+        c.action_scale = scale;
+        let mut env = FlowEnv::new(&c, None).unwrap();
+        env.reset(3, 0).unwrap();
+        let before = env.env.robot().ee_pose(env.env.world()).position;
+        env.step(&[0.0, 1.0, 0.0, -1.0]).unwrap();
+        (env.env.robot().ee_pose(env.env.world()).position - before).norm()
+    };
+    let (full, half) = (moved(1.0), moved(0.5));
+    assert!(full > 0.02, "a saturated step moves the tool {full} m");
+    assert!((half / full - 0.5).abs() < 0.05, "scale 0.5 moved {half} m against {full} m");
+}
+
+#[test]
 fn sparse_reward_on_state_observations_needs_no_flow_model() {
     let dir = temp("sparse");
     let cfg = write_config(&dir, &tiny());
@@ -397,4 +454,9 @@ fn bad_rl_input_gets_clear_errors() {
     std::fs::write(&bad, serde_json::to_string(&t).unwrap()).unwrap();
     let out = genflow(&["train-rl", "--config", bad.to_str().unwrap(), "--out", o.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("rl.discount"));
+    let mut t = tiny();
+    t.rl.demo_resets = 1.5;
+    std::fs::write(&bad, serde_json::to_string(&t).unwrap()).unwrap();
+    let out = genflow(&["train-rl", "--config", bad.to_str().unwrap(), "--out", o.to_str().unwrap()]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("rl.demo_resets"), "{}", String::from_utf8_lossy(&out.stderr));
 }

@@ -213,6 +213,25 @@ pub struct RlConfig {
     /// `last` (default) or `best` (see `PolicySelect`).
     #[serde(default)]
     pub select: PolicySelect,
+    /// Share of training episodes that start from a state of the scripted
+    /// expert's rollout from the same start: the expert (without noise)
+    /// acts for a uniformly drawn share of the steps it needs to complete
+    /// the task, then the policy takes over, with the episode's clock,
+    /// flow and keypoints as if it had taken those steps itself. A reset
+    /// curriculum for a CPU's frame budget (not in the paper: 0 there);
+    /// evaluations always start from the initial condition.
+    #[serde(default)]
+    pub demo_resets: f64,
+    /// The policy's translation (the action's first three numbers) is
+    /// multiplied by this before it reaches the robot: below 1, a saturated
+    /// action moves the tool less per decision (the UR5: 3 cm per environment
+    /// step at 1, so 9 cm per decision with an action repeat of 3).
+    #[serde(default = "one")]
+    pub action_scale: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl RlConfig {
@@ -256,6 +275,15 @@ impl RlConfig {
         }
         if !(self.noise.gauss >= 0.0 && self.noise.drift >= 0.0 && self.noise.base_px_480 >= 0.0) {
             bail!("rl.noise: gauss, drift and base_px_480 must be non-negative");
+        }
+        if !(self.action_scale > 0.0 && self.action_scale <= 1.0) {
+            bail!("rl.action_scale: expected a number in (0, 1], got {}", self.action_scale);
+        }
+        if !(0.0..=1.0).contains(&self.demo_resets) {
+            bail!("rl.demo_resets: expected a share in [0, 1], got {}", self.demo_resets);
+        }
+        if self.demo_resets > 0.0 && self.tracker != TrackerKind::Oracle {
+            bail!("rl.demo_resets: the expert's steps before the policy takes over are tracked by the oracle only; set rl.tracker: oracle or rl.demo_resets: 0");
         }
         if self.batch > self.replay_capacity {
             bail!("rl.batch ({}) is larger than rl.replay_capacity ({})", self.batch, self.replay_capacity);

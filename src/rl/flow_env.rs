@@ -23,6 +23,7 @@ use super::replay::Obs;
 use super::reward::{r_delta, reward, DeltaFlow, RewardTerms};
 use crate::diffusion::FlowGenerator;
 use crate::env::Env;
+use crate::tasks::ExpertNoise;
 use crate::flow::positions;
 use crate::sim::{Camera, Renderer};
 use crate::tracker::{LearnedTracker, Observation, OracleTracker, PointTracker, TrackerKind};
@@ -103,8 +104,12 @@ pub struct FlowEnv {
     wait_at: usize,
     subgoal_seen: bool,
     action_dim: usize,
-    /// A second environment for the `expert` flow source's rollouts.
+    /// A second environment for the `expert` flow source's rollouts and
+    /// for the expert's episode lengths of `demo_resets`.
     expert_env: Option<Env>,
+    /// Environment steps the scripted expert (without noise) takes to
+    /// complete the task from each start seen by `reset_on_demo`.
+    demo_steps: HashMap<u64, usize>,
 }
 
 impl FlowEnv {
@@ -159,6 +164,7 @@ impl FlowEnv {
             subgoal_seen: false,
             action_dim,
             expert_env: None,
+            demo_steps: HashMap::new(),
         })
     }
 
@@ -198,10 +204,7 @@ impl FlowEnv {
         let g = match self.cfg.flow_source {
             FlowSource::Model => generator.from_frame(&self.env, frame, seg, seed)?,
             FlowSource::Expert => {
-                if self.expert_env.is_none() {
-                    self.expert_env = Some(Env::new(&self.cfg.task, self.cfg.robot)?);
-                }
-                generator.expert_flow(self.expert_env.as_mut().expect("made above"), seed)?
+                generator.expert_flow(self.expert_env()?, seed)?
             }
         };
         let mut points = g.points.clone();
@@ -218,6 +221,68 @@ impl FlowEnv {
             self.cache.insert(seed, f.clone());
         }
         Ok(Some(f))
+    }
+
+    fn expert_env(&mut self) -> Result<&mut Env> {
+        if self.expert_env.is_none() {
+            self.expert_env = Some(Env::new(&self.cfg.task, self.cfg.robot)?);
+        }
+        Ok(self.expert_env.as_mut().expect("made above"))
+    }
+
+    /// Environment steps the scripted expert (without noise) takes from the
+    /// start of `seed` to the first step at which the task is complete (its
+    /// whole episode if it never completes it).
+    fn expert_steps_to_success(&mut self, seed: u64) -> Result<usize> {
+        if let Some(&n) = self.demo_steps.get(&seed) {
+            return Ok(n);
+        }
+        let env = self.expert_env()?;
+        env.reset(seed)?;
+        let mut expert = env.expert(ExpertNoise::NONE, seed);
+        let mut n = 0;
+        loop {
+            let action = env.expert_action(expert.as_mut());
+            let info = env.step(&action)?;
+            n += 1;
+            if info.phase.success || info.done {
+                break;
+            }
+        }
+        self.demo_steps.insert(seed, n);
+        Ok(n)
+    }
+
+    /// `reset(seed, noise_seed)`, then the scripted expert (without noise)
+    /// acts for `share` (in [0, 1)) of the steps it needs to complete the
+    /// task from that start, before it would complete it; the flow's clock,
+    /// the tracked keypoints and the step count go on as if the policy had
+    /// taken those steps (`rl.demo_resets`). Returns the observation and
+    /// the expert's steps.
+    pub fn reset_on_demo(&mut self, seed: u64, noise_seed: u64, share: f64) -> Result<(Obs, usize)> {
+        if self.learned.is_some() {
+            bail!("rl.demo_resets: the expert's steps are tracked by the oracle only, not the learned tracker");
+        }
+        let total = self.expert_steps_to_success(seed)?;
+        let steps = ((share.clamp(0.0, 1.0) * total as f64) as usize).min(total.saturating_sub(1)).min(self.cfg.episode_steps.saturating_sub(1));
+        self.reset(seed, noise_seed)?;
+        let mut expert = self.env.expert(ExpertNoise::NONE, seed);
+        for _ in 0..steps {
+            let action = self.env.expert_action(expert.as_mut());
+            let info = self.env.step(&action)?;
+            self.steps += 1;
+            self.tick(info.phase.subgoal);
+            self.now = self.tracked(Some(&self.now));
+        }
+        Ok((self.observe()?, steps))
+    }
+
+    /// Moves the flow's clock on by one environment step (see `FlowClock`).
+    fn tick(&mut self, subgoal: bool) {
+        self.subgoal_seen |= subgoal;
+        if self.cfg.flow_clock == FlowClock::Episode || self.subgoal_seen || self.clock < self.wait_at {
+            self.clock += 1;
+        }
     }
 
     /// Starts an episode from the initial condition drawn with `seed`;
@@ -306,7 +371,11 @@ impl FlowEnv {
     }
 
     fn full_action(&self, action: &[f32]) -> Vec<f64> {
-        let a: Vec<f64> = action.iter().map(|&v| v as f64).collect();
+        let mut a: Vec<f64> = action.iter().map(|&v| v as f64).collect();
+        // Every robot's action starts with the translation (dx, dy, dz).
+        for v in a.iter_mut().take(3) {
+            *v *= self.cfg.action_scale;
+        }
         let full = self.env.robot().action_dim();
         if a.len() == 4 && full == 7 {
             vec![a[0], a[1], a[2], 0.0, 0.0, 0.0, a[3]]
@@ -339,10 +408,7 @@ impl FlowEnv {
             let info = self.env.step(&full)?;
             after(&mut self.env, &full, &info)?;
             self.steps += 1;
-            self.subgoal_seen |= info.phase.subgoal;
-            if self.cfg.flow_clock == FlowClock::Episode || self.subgoal_seen || self.clock < self.wait_at {
-                self.clock += 1;
-            }
+            self.tick(info.phase.subgoal);
             let last_inner = k + 1 == self.cfg.action_repeat || self.steps >= self.cfg.episode_steps;
             if self.learned.is_none() {
                 self.now = self.tracked(Some(&self.now));

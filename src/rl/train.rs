@@ -105,6 +105,9 @@ pub struct EpisodeRow {
     pub success_reward: f64,
     pub critic_loss: Option<f64>,
     pub frames_per_s: f64,
+    /// Environment steps the scripted expert took before the policy (`rl.demo_resets`; 0: from the start).
+    #[serde(default)]
+    pub demo_steps: usize,
 }
 
 /// One evaluation.
@@ -265,7 +268,15 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
     while state.frames < cfg.frames {
         let e = state.episodes;
         let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(e as u64));
-        let mut obs = env.reset(train_seed(cfg, seed, e), 7_000_000 + e as u64)?;
+        let start = train_seed(cfg, seed, e);
+        let noise_seed = 7_000_000 + e as u64;
+        // Drawn only with demo resets on, so that runs without them keep their random streams.
+        let (mut obs, demo_steps) = if cfg.demo_resets > 0.0 && rng.random::<f64>() < cfg.demo_resets {
+            let share = rng.random::<f64>();
+            env.reset_on_demo(start, noise_seed, share)?
+        } else {
+            (env.reset(start, noise_seed)?, 0)
+        };
         let mut episode = Episode::new(&obs);
         let mut terms = RewardTerms::default();
         let mut success = false;
@@ -306,6 +317,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
             success_reward: terms.success,
             critic_loss: last_loss,
             frames_per_s: fps,
+            demo_steps,
         });
         let recent = &rows[rows.len().saturating_sub(20)..];
         let rate = recent.iter().filter(|r| r.success).count() as f64 / recent.len() as f64;
