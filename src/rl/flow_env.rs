@@ -23,9 +23,9 @@ use super::replay::Obs;
 use super::reward::{r_delta, reward, DeltaFlow, RewardTerms};
 use crate::diffusion::FlowGenerator;
 use crate::env::Env;
-use crate::tasks::ExpertNoise;
 use crate::flow::positions;
 use crate::sim::{Camera, Renderer};
+use crate::tasks::ExpertNoise;
 use crate::tracker::{LearnedTracker, Observation, OracleTracker, PointTracker, TrackerKind};
 
 /// One initial condition's generated flow, reduced to the kept points.
