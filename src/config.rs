@@ -82,6 +82,11 @@ impl Config {
         }
         self.validate_collect()?;
         self.flow.model.conditioning.validate()?;
+        if let Some(g) = self.flow.min_snr_gamma {
+            if !(g > 0.0 && g.is_finite()) {
+                return Err(anyhow!("flow.min_snr_gamma: expected a positive number (5 in Hang et al.), got {g}"));
+            }
+        }
         self.tracker.validate()?;
         self.rl.validate()
     }

@@ -99,6 +99,10 @@ pub struct TrainFlowConfig {
     pub epsilon: f32,
     /// Probability of dropping the condition in training (classifier-free guidance).
     pub cond_drop: f64,
+    /// Min-SNR-gamma weighting of the denoiser's loss (Hang et al. 2023; 5 in
+    /// their paper); absent: the plain mean squared error.
+    #[serde(default)]
+    pub min_snr_gamma: Option<f64>,
     /// Every k-th episode is held out for validation.
     pub holdout_every: usize,
     pub val_every: usize,
@@ -216,6 +220,52 @@ impl Data {
             size: s.size,
             keypoints: s.keypoints.chunks(2).map(|p| [p[0], p[1]]).collect(),
         }
+    }
+}
+
+/// min(SNR, gamma) / SNR of a noise level with cumulative alpha `abar`.
+pub fn min_snr_weight(abar: f64, gamma: f64) -> f64 {
+    let snr = abar / (1.0 - abar).max(1e-12);
+    snr.min(gamma) / snr.max(1e-12)
+}
+
+/// Every frame's latent (the autoencoder's posterior mean), unscaled.
+struct LatentCache {
+    /// Per episode: [T, c, h, w] values.
+    episodes: Vec<Vec<f32>>,
+    dims: [usize; 3],
+}
+
+impl LatentCache {
+    fn encode(ae: &Autoencoder, data: &Data, device: &Device) -> Self {
+        let mut dims = [0; 3];
+        let episodes = (0..data.frames.len())
+            .map(|e| {
+                let picks: Vec<(usize, usize)> = (0..data.t).map(|k| (e, k)).collect();
+                let z = ae.encode(data.frames_tensor(&picks, device));
+                let [_, c, h, w] = z.dims();
+                dims = [c, h, w];
+                z.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 latents")
+            })
+            .collect();
+        Self { episodes, dims }
+    }
+
+    /// [B, K, c, h, w] latents of (episode, frames) picks, times `scale`.
+    fn batch(&self, picks: &[(usize, Vec<usize>)], scale: f32, device: &Device) -> Tensor<5> {
+        let [c, h, w] = self.dims;
+        let n = c * h * w;
+        let v: Vec<f32> = picks.iter().flat_map(|(e, ks)| ks.iter().flat_map(move |&k| self.episodes[*e][k * n..(k + 1) * n].iter().map(move |x| x * scale))).collect();
+        Tensor::from_data(TensorData::new(v, [picks.len(), picks[0].1.len(), c, h, w]), device)
+    }
+
+    /// 1 / std of the latents of the first `episodes` episodes.
+    fn unit_variance_scale(&self, episodes: usize) -> f32 {
+        let vals: Vec<f64> = self.episodes.iter().take(episodes).flatten().map(|&x| x as f64).collect();
+        let n = vals.len().max(1) as f64;
+        let mean = vals.iter().sum::<f64>() / n;
+        let var = vals.iter().map(|x| x * x).sum::<f64>() / n - mean * mean;
+        (1.0 / var.max(0.0).sqrt().max(1e-6)) as f32
     }
 }
 
@@ -424,13 +474,6 @@ impl StageRun<'_> {
     }
 
     /// Latents of episodes' frames [B, T', z, h, w] with the frozen autoencoder.
-    fn latents(&self, ae: &Autoencoder, data: &Data, picks: &[(usize, Vec<usize>)], scale: f32) -> Tensor<5> {
-        let flat: Vec<(usize, usize)> = picks.iter().flat_map(|(e, ks)| ks.iter().map(move |&k| (*e, k))).collect();
-        let z = ae.encode(data.frames_tensor(&flat, self.device)).mul_scalar(scale);
-        let [_, c, h, w] = z.dims();
-        z.reshape([picks.len(), picks[0].1.len(), c, h, w])
-    }
-
     fn denoiser(&self, state: &mut RunState, start: usize, rows: &mut Vec<MetricRow>) -> Result<()> {
         let sc = self.cfg.stage(self.s);
         let ad = self.device.clone().autodiff();
@@ -439,18 +482,11 @@ impl StageRun<'_> {
             load(&mut a, &self.dir.join("autoencoder.safetensors")).context("the trained autoencoder (train the vae stage first)")?;
             a
         };
-        let scale = match state.latent_scale {
-            Some(s) => s,
-            None => {
-                let picks: Vec<(usize, Vec<usize>)> = (0..self.data.samples.len().min(16)).map(|e| (e, (0..self.data.t).collect())).collect();
-                let z = self.latents(&ae, self.data, &picks, 1.0);
-                let mean = scalar(z.clone().mean());
-                let std = (scalar(z.powi_scalar(2).mean()) - mean * mean).max(0.0).sqrt().max(1e-6);
-                let s = (1.0 / std) as f32;
-                state.latent_scale = Some(s);
-                s
-            }
-        };
+        // The autoencoder is frozen here and encodes to its posterior mean,
+        // so every frame's latent is computed once, not at every step.
+        let latents = LatentCache::encode(&ae, self.data, self.device);
+        let val_latents = LatentCache::encode(&ae, self.val, self.device);
+        let scale = *state.latent_scale.get_or_insert_with(|| latents.unit_variance_scale(16));
         let path = self.dir.join("denoiser.safetensors");
         let mut model = self.cfg.model.init_denoiser(state.image_size, &ad);
         if start > 0 || matches!(self.s, Stage::Motion) {
@@ -469,8 +505,7 @@ impl StageRun<'_> {
             let mut rng = self.rng(step);
             let eps: Vec<usize> = (0..sc.batch).map(|_| rng.random_range(0..self.data.samples.len())).collect();
             let picks: Vec<(usize, Vec<usize>)> = eps.iter().map(|&e| (e, if motion { (0..self.data.t).collect() } else { vec![rng.random_range(0..self.data.t)] })).collect();
-            let z = self.latents(&ae, self.data, &picks, scale);
-            let z = Tensor::<5>::from_data(z.into_data(), &ad);
+            let z = latents.batch(&picks, scale, &ad);
             let ts: Vec<usize> = (0..sc.batch).map(|_| rng.random_range(0..scheduler.steps())).collect();
             let keep: Vec<f32> = (0..sc.batch).map(|_| if rng.random::<f64>() < self.cfg.cond_drop { 0.0 } else { 1.0 }).collect();
             ad.seed(self.seed.wrapping_add(step as u64));
@@ -483,27 +518,43 @@ impl StageRun<'_> {
             let ctx = ctx * Tensor::<1>::from_data(TensorData::new(keep, [b]), &ad).reshape([b, 1, 1]);
             let _ = (m, d);
             let pred = model.unet.forward(x_t, &ts, ctx, motion);
-            let loss = (pred - noise).powi_scalar(2).mean();
+            let loss = self.noise_loss(pred, noise, &ts, &scheduler, &ad);
             let value = scalar(loss.clone());
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = opt.step(sc.lr_at(step), model, grads);
             let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
-            self.after_step(&step, &bar, || self.validate_denoiser(&ae, &model.valid(), scale, motion), || model.valid(), &path, state, rows)?;
+            self.after_step(&step, &bar, || self.validate_denoiser(&val_latents, &model.valid(), scale, motion), || model.valid(), &path, state, rows)?;
         }
         bar.finish_and_clear();
         Ok(())
     }
 
+    /// The epsilon-prediction loss: the mean squared error, each item
+    /// weighted by min(SNR_t, gamma) / SNR_t when `min_snr_gamma` is set
+    /// (Hang et al. 2023), which stops the low-noise steps from dominating
+    /// the gradient.
+    fn noise_loss(&self, pred: Tensor<5>, noise: Tensor<5>, ts: &[usize], scheduler: &Scheduler, device: &Device) -> Tensor<1> {
+        let b = ts.len();
+        let per_item = (pred - noise).powi_scalar(2).reshape([b as i32, -1]).mean_dim(1).reshape([b]);
+        match self.cfg.min_snr_gamma {
+            None => per_item.mean(),
+            Some(gamma) => {
+                let w: Vec<f32> = ts.iter().map(|&t| min_snr_weight(scheduler.alphas_cumprod[t], gamma) as f32).collect();
+                (per_item * Tensor::<1>::from_data(TensorData::new(w, [b]), device)).mean()
+            }
+        }
+    }
+
     /// Noise-prediction loss on held-out episodes at fixed timesteps and noise.
-    fn validate_denoiser(&self, ae: &Autoencoder, model: &Denoiser, scale: f32, motion: bool) -> Option<f64> {
+    fn validate_denoiser(&self, latents: &LatentCache, model: &Denoiser, scale: f32, motion: bool) -> Option<f64> {
         if self.val.samples.is_empty() {
             return None;
         }
         let scheduler = Scheduler::stable_diffusion();
         let n = self.val.samples.len().min(4);
         let picks: Vec<(usize, Vec<usize>)> = (0..n).map(|e| (e, if motion { (0..self.val.t).collect() } else { vec![self.val.t / 2] })).collect();
-        let z = self.latents(ae, self.val, &picks, scale);
+        let z = latents.batch(&picks, scale, self.device);
         self.device.seed(12345);
         let noise = Tensor::<5>::random(z.dims(), Distribution::Normal(0.0, 1.0), self.device);
         let ts: Vec<usize> = (0..n).map(|i| (i * 997 + 250) % scheduler.steps()).collect();
@@ -512,5 +563,45 @@ impl StageRun<'_> {
         let refs: Vec<&Condition> = conds.iter().collect();
         let ctx = model.context(&refs, self.val.w, self.device);
         Some(scalar((model.unet.forward(x_t, &ts, ctx, motion) - noise).powi_scalar(2).mean()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diffusion::{AutoencoderConfig, Reconstruction};
+
+    #[test]
+    fn min_snr_weights_cap_only_the_low_noise_steps() {
+        let gamma = 5.0;
+        // SNR = abar / (1 - abar): 1 at abar 0.5 (kept), 9 at abar 0.9 (weighted 5 / 9).
+        assert!((min_snr_weight(0.5, gamma) - 1.0).abs() < 1e-12);
+        assert!((min_snr_weight(0.9, gamma) - 5.0 / 9.0).abs() < 1e-12);
+        let s = Scheduler::stable_diffusion();
+        let w: Vec<f64> = s.alphas_cumprod.iter().map(|&a| min_snr_weight(a, gamma)).collect();
+        assert!(w[0] < 0.01, "the least noisy step is nearly dropped: {}", w[0]);
+        assert_eq!(w[999], 1.0, "the noisiest step keeps its full weight");
+        assert!(w.windows(2).all(|p| p[1] >= p[0]), "the weight grows with the noise");
+    }
+
+    #[test]
+    fn cached_latents_are_the_encoders_for_the_same_frames() {
+        let (_seeded, device) = crate::nn::seeded_for_test(3);
+        let ae = AutoencoderConfig { channels: 8, levels: 2, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L1 }.init(&device);
+        let (t, h, w) = (3, 8, 8);
+        let frames: Vec<Vec<f32>> = (0..2).map(|e| (0..t * 3 * h * w).map(|i| ((i * 7 + e * 13) % 17) as f32 / 8.5 - 1.0).collect()).collect();
+        let data = Data { samples: Vec::new(), frames, t, h, w };
+        let cache = LatentCache::encode(&ae, &data, &device);
+        let picks = vec![(1, vec![2, 0]), (0, vec![1, 1])];
+        let got = cache.batch(&picks, 0.5, &device);
+        assert_eq!(got.dims(), [2, 2, 4, 2, 2]);
+        let flat: Vec<(usize, usize)> = picks.iter().flat_map(|(e, ks)| ks.iter().map(move |&k| (*e, k))).collect();
+        let want = ae.encode(data.frames_tensor(&flat, &device)).mul_scalar(0.5).reshape([2, 2, 4, 2, 2]);
+        let diff: f32 = (got - want).abs().max().into_scalar();
+        assert!(diff < 1e-5, "cache and encoder differ by {diff}");
+        let scale = cache.unit_variance_scale(2);
+        let unit = cache.batch(&[(0, vec![0, 1, 2]), (1, vec![0, 1, 2])], scale, &device);
+        let (m, v): (f32, f32) = (unit.clone().mean().into_scalar(), unit.powi_scalar(2).mean().into_scalar());
+        assert!((v - m * m - 1.0).abs() < 1e-3, "unit variance after scaling: {}", v - m * m);
     }
 }
