@@ -59,7 +59,7 @@ flow:
   beta2: 0.999
   epsilon: 1.0e-8
   cond_drop: 0.1
-  min_snr_gamma: null        # the paper's plain MSE (the quickstart weights it with min-SNR 5)
+  min_snr_gamma: null        # the paper's plain MSE
   holdout_every: 10          # every 10th episode is held out
   val_every: 500
   checkpoint_every: 1000

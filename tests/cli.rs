@@ -77,8 +77,8 @@ fn unknown_config_key_is_rejected_by_name() {
     assert!(err.contains("task.yaml") && err.contains("envs.task") && err.contains("juggling"), "{err}");
 
     let snr = dir.join("snr.yaml");
-    assert!(genflow::config::QUICKSTART.contains("min_snr_gamma: 5.0"));
-    std::fs::write(&snr, genflow::config::QUICKSTART.replace("min_snr_gamma: 5.0", "min_snr_gamma: -1.0")).unwrap();
+    assert!(genflow::config::QUICKSTART.contains("min_snr_gamma: null"));
+    std::fs::write(&snr, genflow::config::QUICKSTART.replace("min_snr_gamma: null", "min_snr_gamma: -1.0")).unwrap();
     let err = fails(&["envs", "check", "--config", p(&snr)]);
     assert!(err.contains("flow.min_snr_gamma") && err.contains("-1"), "{err}");
     std::fs::remove_dir_all(&dir).ok();

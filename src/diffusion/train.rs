@@ -223,6 +223,21 @@ impl Data {
     }
 }
 
+/// The epsilon-prediction loss: the mean squared error, each item weighted
+/// by min(SNR_t, gamma) / SNR_t when `gamma` is set (Hang et al. 2023),
+/// which stops the nearly noise-free steps from dominating the gradient.
+fn noise_loss<const D: usize>(pred: Tensor<D>, noise: Tensor<D>, ts: &[usize], scheduler: &Scheduler, gamma: Option<f64>, device: &Device) -> Tensor<1> {
+    let b = ts.len();
+    let per_item: Tensor<1> = (pred - noise).powi_scalar(2).reshape([b as i32, -1]).mean_dim(1).reshape([b]);
+    match gamma {
+        None => per_item.mean(),
+        Some(gamma) => {
+            let w: Vec<f32> = ts.iter().map(|&t| min_snr_weight(scheduler.alphas_cumprod[t], gamma) as f32).collect();
+            (per_item * Tensor::<1>::from_data(TensorData::new(w, [b]), device)).mean()
+        }
+    }
+}
+
 /// min(SNR, gamma) / SNR of a noise level with cumulative alpha `abar`.
 pub fn min_snr_weight(abar: f64, gamma: f64) -> f64 {
     let snr = abar / (1.0 - abar).max(1e-12);
@@ -518,7 +533,7 @@ impl StageRun<'_> {
             let ctx = ctx * Tensor::<1>::from_data(TensorData::new(keep, [b]), &ad).reshape([b, 1, 1]);
             let _ = (m, d);
             let pred = model.unet.forward(x_t, &ts, ctx, motion);
-            let loss = self.noise_loss(pred, noise, &ts, &scheduler, &ad);
+            let loss = noise_loss(pred, noise, &ts, &scheduler, self.cfg.min_snr_gamma, &ad);
             let value = scalar(loss.clone());
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
@@ -528,22 +543,6 @@ impl StageRun<'_> {
         }
         bar.finish_and_clear();
         Ok(())
-    }
-
-    /// The epsilon-prediction loss: the mean squared error, each item
-    /// weighted by min(SNR_t, gamma) / SNR_t when `min_snr_gamma` is set
-    /// (Hang et al. 2023), which stops the low-noise steps from dominating
-    /// the gradient.
-    fn noise_loss(&self, pred: Tensor<5>, noise: Tensor<5>, ts: &[usize], scheduler: &Scheduler, device: &Device) -> Tensor<1> {
-        let b = ts.len();
-        let per_item = (pred - noise).powi_scalar(2).reshape([b as i32, -1]).mean_dim(1).reshape([b]);
-        match self.cfg.min_snr_gamma {
-            None => per_item.mean(),
-            Some(gamma) => {
-                let w: Vec<f32> = ts.iter().map(|&t| min_snr_weight(scheduler.alphas_cumprod[t], gamma) as f32).collect();
-                (per_item * Tensor::<1>::from_data(TensorData::new(w, [b]), device)).mean()
-            }
-        }
     }
 
     /// Noise-prediction loss on held-out episodes at fixed timesteps and noise.
@@ -582,6 +581,22 @@ mod tests {
         assert!(w[0] < 0.01, "the least noisy step is nearly dropped: {}", w[0]);
         assert_eq!(w[999], 1.0, "the noisiest step keeps its full weight");
         assert!(w.windows(2).all(|p| p[1] >= p[0]), "the weight grows with the noise");
+    }
+
+    #[test]
+    fn the_weighted_loss_scales_each_items_error() {
+        let (_seeded, device) = crate::nn::seeded_for_test(4);
+        let s = Scheduler::stable_diffusion();
+        // Item 0 is off by 1 everywhere, item 1 by 2: squared errors 1 and 4.
+        let pred = Tensor::<3>::from_data(TensorData::new(vec![1f32, 1.0, 1.0, 2.0, 2.0, 2.0], [2, 1, 3]), &device);
+        let noise = Tensor::<3>::zeros([2, 1, 3], &device);
+        let ts = [10, 900];
+        let plain: f32 = noise_loss(pred.clone(), noise.clone(), &ts, &s, None, &device).into_scalar();
+        assert!((plain - 2.5).abs() < 1e-6, "{plain}");
+        let weighted: f32 = noise_loss(pred, noise, &ts, &s, Some(5.0), &device).into_scalar();
+        let want = (min_snr_weight(s.alphas_cumprod[10], 5.0) * 1.0 + min_snr_weight(s.alphas_cumprod[900], 5.0) * 4.0) / 2.0;
+        assert!((weighted as f64 - want).abs() < 1e-5, "{weighted} vs {want}");
+        assert!(weighted < plain, "the low-noise item counts less");
     }
 
     #[test]
