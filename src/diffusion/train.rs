@@ -239,7 +239,7 @@ fn noise_loss<const D: usize>(pred: Tensor<D>, noise: Tensor<D>, ts: &[usize], s
 }
 
 /// min(SNR, gamma) / SNR of a noise level with cumulative alpha `abar`.
-pub fn min_snr_weight(abar: f64, gamma: f64) -> f64 {
+fn min_snr_weight(abar: f64, gamma: f64) -> f64 {
     let snr = abar / (1.0 - abar).max(1e-12);
     snr.min(gamma) / snr.max(1e-12)
 }
@@ -488,7 +488,6 @@ impl StageRun<'_> {
         }
     }
 
-    /// Latents of episodes' frames [B, T', z, h, w] with the frozen autoencoder.
     fn denoiser(&self, state: &mut RunState, start: usize, rows: &mut Vec<MetricRow>) -> Result<()> {
         let sc = self.cfg.stage(self.s);
         let ad = self.device.clone().autodiff();
