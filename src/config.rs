@@ -81,12 +81,7 @@ impl Config {
             return Err(anyhow!("envs.expert_noise_*: expected non-negative numbers"));
         }
         self.validate_collect()?;
-        self.flow.model.conditioning.validate()?;
-        if let Some(g) = self.flow.min_snr_gamma {
-            if !(g > 0.0 && g.is_finite()) {
-                return Err(anyhow!("flow.min_snr_gamma: expected a positive number (5 in Hang et al.), got {g}"));
-            }
-        }
+        self.flow.validate()?;
         self.tracker.validate()?;
         self.rl.validate()
     }

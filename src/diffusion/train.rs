@@ -110,6 +110,17 @@ pub struct TrainFlowConfig {
 }
 
 impl TrainFlowConfig {
+    /// Checks the values serde cannot (the `flow` section of a config).
+    pub fn validate(&self) -> Result<()> {
+        self.model.conditioning.validate()?;
+        if let Some(g) = self.min_snr_gamma {
+            if !(g > 0.0 && g.is_finite()) {
+                bail!("flow.min_snr_gamma: expected a positive number (5 in Hang et al.), got {g}");
+            }
+        }
+        Ok(())
+    }
+
     fn stage(&self, s: Stage) -> &StageConfig {
         match s {
             Stage::Vae => &self.vae,
