@@ -287,10 +287,12 @@ impl LatentCache {
 
     /// 1 / std of the latents of the first `episodes` episodes.
     fn unit_variance_scale(&self, episodes: usize) -> f32 {
-        let vals: Vec<f64> = self.episodes.iter().take(episodes).flatten().map(|&x| x as f64).collect();
-        let n = vals.len().max(1) as f64;
-        let mean = vals.iter().sum::<f64>() / n;
-        let var = vals.iter().map(|x| x * x).sum::<f64>() / n - mean * mean;
+        let (mut n, mut sum, mut squares) = (0usize, 0f64, 0f64);
+        for &x in self.episodes.iter().take(episodes).flatten() {
+            (n, sum, squares) = (n + 1, sum + x as f64, squares + (x as f64).powi(2));
+        }
+        let mean = sum / n.max(1) as f64;
+        let var = squares / n.max(1) as f64 - mean * mean;
         (1.0 / var.max(0.0).sqrt().max(1e-6)) as f32
     }
 }
