@@ -82,7 +82,7 @@ rl:
   tracker_checkpoint: null
   image_size: 480
   pixels_size: 84
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 1.0}
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 1.0, reach: 1.0}   # reach: the reaching term's weight (1: the paper's)
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99           # Table 1 from here on
   nstep: 3
@@ -106,6 +106,7 @@ rl:
   select: best             # eval uses the policy of the best training evaluation (its own starts), not the last
   action_scale: 1.0        # the policy's translation times this (below 1: less per decision; 1: the robot's own scale)
   demo_resets: 0.0         # share of training episodes started partway through the scripted expert's rollout (0: the paper's resets)
+  tool_offset: false       # obs flow: also the tool's offset from the first frame's 3-D keypoint centroid (decimetres)
 tracker:
   model:
     channels: 128          # CoTracker: 128-D stride-4 features, 4 levels, radius 3

@@ -87,7 +87,7 @@ rl:
   pixels_size: 84
   # c: R_delta reaches 0 at half an image width. success: the paper's 1.0 equals the best
   # shaped step (alpha + beta), so releasing the mug on the plate was barely worth it.
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 2.0, reach_open: false}
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 2.0, reach_open: false, reach: 1.0}
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99
   nstep: 3
@@ -111,6 +111,7 @@ rl:
   select: best             # eval uses the policy of the best training evaluation (its own starts), not the last
   action_scale: 1.0        # the policy's translation times this (below 1: less per decision; 1: the robot's own scale)
   demo_resets: 0.0         # share of training episodes started partway through the scripted expert's rollout (0: the paper's resets)
+  tool_offset: false       # obs flow: also the tool's offset from the first frame's 3-D keypoint centroid (decimetres)
 tracker:
   model:
     channels: 48           # stride-4 feature width

@@ -396,6 +396,54 @@ fn a_demo_reset_starts_where_the_expert_is_after_that_share_of_its_steps() {
 }
 
 #[test]
+fn the_tool_offset_is_the_tool_from_the_first_frames_object_centroid() {
+    // rl.tool_offset: the flow observation gains (tool - first-frame 3-D
+    // keypoint centroid) in decimetres, just before the progress input.
+    let plain = expert_flow_env(FlowClock::Episode);
+    let mut c = tiny().rl;
+    c.flow_source = FlowSource::Expert;
+    c.flow_checkpoint = Some(flow_model().to_path_buf());
+    c.action_space = ActionSpace::Full;
+    c.action_repeat = 1;
+    c.tool_offset = true;
+    let generator = Rc::new(FlowGenerator::open(flow_model(), device(ComputeDevice::Flex, 0).unwrap()).unwrap());
+    let mut env = FlowEnv::new(&c, Some(generator)).unwrap();
+    assert_eq!(env.obs_spec().0, plain.obs_spec().0 + 3);
+    let offset = |obs: &Obs| {
+        let Obs::Vector(v) = obs else { panic!("vector observations") };
+        let n = v.len();
+        [v[n - 4], v[n - 3], v[n - 2]]
+    };
+    let first = env.reset(7, 0).unwrap();
+    let Obs::Vector(v) = &first else { panic!("vector observations") };
+    assert_eq!(v.len(), env.obs_spec().0);
+    let start = offset(&first);
+    let norm = |o: [f32; 3]| o.iter().map(|x| x * x).sum::<f32>().sqrt();
+    assert!(norm(start) > 1.5, "the tool starts {} dm from the mug", norm(start));
+    // At the expert's grasp (the sphere presses on the mug's top) the tool is near the keypoints' centroid.
+    let mut expert = env.env.expert(ExpertNoise::NONE, 7);
+    let mut at_grasp = None;
+    for _ in 0..100 {
+        let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
+        let out = env.step(&a).unwrap();
+        if env.env.phase().subgoal {
+            at_grasp = Some(offset(&out.obs));
+            break;
+        }
+    }
+    let at_grasp = at_grasp.expect("the expert takes the mug");
+    assert!(norm(at_grasp) < 1.0, "at the grasp the tool is {} dm from the centroid", norm(at_grasp));
+    let tool = env.env.robot().ee_pose(env.env.world()).position;
+    let moved = (0..3).map(|i| (at_grasp[i] - start[i]) as f64 / 10.0).collect::<Vec<_>>();
+    let before = env.reset(7, 0).unwrap();
+    let tool0 = env.env.robot().ee_pose(env.env.world()).position;
+    assert_eq!(offset(&before), start, "the same start gives the same offset");
+    for i in 0..3 {
+        assert!((moved[i] - (tool[i] - tool0[i])).abs() < 1e-4, "axis {i}: the offset moves with the tool");
+    }
+}
+
+#[test]
 fn the_action_scale_shrinks_the_policys_translation() {
     // rl.action_scale multiplies the translation before the robot: a
     // saturated step moves the UR5's tool by the scale times its full move.

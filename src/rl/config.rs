@@ -126,6 +126,10 @@ pub struct RewardConfig {
     /// grasping position", for grasping tasks. Off by default (contact tasks).
     #[serde(default)]
     pub reach_open: bool,
+    /// Weight of the reaching term (1: the paper's; 0: no reaching reward,
+    /// so the sub-goal, flow and success terms alone shape the approach).
+    #[serde(default = "one")]
+    pub reach: f64,
 }
 
 /// The noise model on the generated flow (supplementary 5.1).
@@ -228,6 +232,12 @@ pub struct RlConfig {
     /// step at 1, so 9 cm per decision with an action repeat of 3).
     #[serde(default = "one")]
     pub action_scale: f64,
+    /// `obs: flow` also gets the tool's offset from the first frame's 3-D
+    /// keypoint centroid, in decimetres (genflow's addition; both are in
+    /// the paper's observation already, this only spells out their
+    /// difference for the MLP).
+    #[serde(default)]
+    pub tool_offset: bool,
 }
 
 fn one() -> f64 {
@@ -272,6 +282,9 @@ impl RlConfig {
         let r = &self.reward_params;
         if !(r.c > 0.0) {
             bail!("rl.reward_params.c: expected a positive number, got {}", r.c);
+        }
+        if !(r.reach >= 0.0) {
+            bail!("rl.reward_params.reach: expected a non-negative weight, got {}", r.reach);
         }
         if !(self.noise.gauss >= 0.0 && self.noise.drift >= 0.0 && self.noise.base_px_480 >= 0.0) {
             bail!("rl.noise: gauss, drift and base_px_480 must be non-negative");

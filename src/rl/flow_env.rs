@@ -177,7 +177,7 @@ impl FlowEnv {
     pub fn obs_spec(&self) -> (usize, Option<(usize, usize)>) {
         let robot = self.env.robot().proprio(self.env.world()).len();
         match self.cfg.obs {
-            ObsKind::Flow => (robot + 14, None),
+            ObsKind::Flow => (robot + 14 + if self.cfg.tool_offset { 3 } else { 0 }, None),
             ObsKind::Keypoints => (robot + 3 * self.cfg.keypoints + 1, None),
             ObsKind::Pixels => (3 * self.cfg.pixels_size * self.cfg.pixels_size, Some((3, self.cfg.pixels_size))),
             ObsKind::State => match self.env.state_obs() {
@@ -452,6 +452,10 @@ impl FlowEnv {
                     None => o.extend([0.0; 5]),
                 }
                 o.extend(self.centroid_3d.map(|v| v as f32));
+                if self.cfg.tool_offset {
+                    let tool = self.env.robot().ee_pose(self.env.world()).position;
+                    o.extend((0..3).map(|i| ((tool[i] - self.centroid_3d[i]) * 10.0) as f32));
+                }
                 o.push(progress);
                 Obs::Vector(o)
             }

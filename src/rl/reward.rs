@@ -91,7 +91,7 @@ pub fn reward(kind: RewardKind, p: &RewardConfig, phase: &Phase, r_delta: f64, o
         }
     } else {
         let open = if p.reach_open { opening.clamp(0.0, 1.0) } else { 1.0 };
-        t.reach = p.alpha * (1.0 - (p.tau * phase.d_grip).tanh()) * open;
+        t.reach = p.reach * p.alpha * (1.0 - (p.tau * phase.d_grip).tanh()) * open;
     }
     t.total = t.reach + t.subgoal + t.flow + t.success;
     t
@@ -102,7 +102,7 @@ mod tests {
     use super::*;
 
     fn params() -> RewardConfig {
-        RewardConfig { alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0, reach_open: false }
+        RewardConfig { alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0, reach_open: false, reach: 1.0 }
     }
 
     #[test]
@@ -115,6 +115,10 @@ mod tests {
         let open = RewardConfig { reach_open: true, ..params() };
         assert!((reward(RewardKind::Genflow, &open, &approach, 1.0, 0.5).total - 0.5 * r.total).abs() < 1e-12);
         assert_eq!(reward(RewardKind::TaskDense, &open, &approach, 1.0, 0.0).total, 0.0);
+        let half = RewardConfig { reach: 0.5, ..params() };
+        assert!((reward(RewardKind::Genflow, &half, &approach, 1.0, 0.0).reach - 0.5 * r.reach).abs() < 1e-12, "reach weighs the reaching term");
+        let none = RewardConfig { reach: 0.0, ..params() };
+        assert_eq!(reward(RewardKind::Genflow, &none, &approach, 1.0, 0.0).total, 0.0);
         let grasped = Phase { d_grip: 0.0, subgoal: true, success: false };
         assert!((reward(RewardKind::Genflow, &p, &grasped, 0.5, 0.6).total - (0.25 + 0.375)).abs() < 1e-12);
         assert!((reward(RewardKind::Genflow, &open, &grasped, 0.5, 0.6).total - (0.25 + 0.375)).abs() < 1e-12, "a grasp needs no open gripper");
