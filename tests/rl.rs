@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use genflow::config::Config;
 use genflow::diffusion::FlowGenerator;
 use genflow::nn::{device, ComputeDevice};
-use genflow::rl::{ActionSpace, FlowClock, FlowEnv, FlowSource, Obs, ObsKind, RewardKind};
+use genflow::rl::{ActionSpace, DemoCurriculum, FlowClock, FlowEnv, FlowSource, Obs, ObsKind, RewardKind};
 use genflow::robots::RobotKind;
 use genflow::tasks::ExpertNoise;
 
@@ -243,6 +243,36 @@ fn train_rl_is_deterministic_and_resumes_after_a_kill() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("another config"));
     assert_eq!(before, std::fs::read(k.join("actor.safetensors")).unwrap());
+}
+
+#[test]
+fn frontier_demo_resets_log_their_shares_and_repeat() {
+    // rl.demo_curriculum: frontier draws each demo reset's share from the
+    // episodes before it; train.csv keeps the share, and the same seed gives
+    // the same episodes.
+    let flow = flow_model().to_str().unwrap().to_string();
+    let dir = temp("frontier");
+    let mut c = tiny();
+    c.rl.demo_resets = 1.0;
+    c.rl.demo_curriculum = DemoCurriculum::Frontier;
+    c.rl.flow_source = FlowSource::Expert;
+    let cfg = write_config(&dir, &c);
+    let cfg = cfg.to_str().unwrap();
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    ok(&train_args(cfg, &flow, a.to_str().unwrap()));
+    ok(&train_args(cfg, &flow, b.to_str().unwrap()));
+    assert_eq!(rows_without_speed(&a.join("train.csv")), rows_without_speed(&b.join("train.csv")));
+    let rows = rows_without_speed(&a.join("train.csv"));
+    let header: Vec<&str> = rows[0].split(',').collect();
+    let (share, steps) = (header.iter().position(|&h| h == "demo_share").unwrap(), header.iter().position(|&h| h == "demo_steps").unwrap());
+    assert!(rows.len() > 2, "{} episodes", rows.len() - 1);
+    for r in &rows[1..] {
+        let v: Vec<&str> = r.split(',').collect();
+        let s: f64 = v[share].parse().unwrap_or_else(|_| panic!("every episode is a demo reset: {r}"));
+        assert!((0.0..1.0).contains(&s), "share {s}");
+        let n: usize = v[steps].parse().unwrap();
+        assert!(n < 100 && (s > 0.2) <= (n > 0), "share {s} gave {n} expert steps");
+    }
 }
 
 #[test]

@@ -6,6 +6,7 @@ use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
+use super::curriculum::DemoCurriculum;
 use crate::tracker::TrackerKind;
 
 /// What the reward is made of.
@@ -226,6 +227,11 @@ pub struct RlConfig {
     /// evaluations always start from the initial condition.
     #[serde(default)]
     pub demo_resets: f64,
+    /// How a demo reset's share is drawn: `uniform` (default) or `frontier`
+    /// (mostly from where the policy succeeds about half the time; see
+    /// `curriculum.rs`).
+    #[serde(default)]
+    pub demo_curriculum: DemoCurriculum,
     /// The policy's translation (the action's first three numbers) is
     /// multiplied by this before it reaches the robot: below 1, a saturated
     /// action moves the tool less per decision (the UR5: 3 cm per environment

@@ -5,6 +5,7 @@
 
 mod agent;
 mod config;
+mod curriculum;
 mod flow_env;
 mod networks;
 mod noise;
@@ -13,6 +14,7 @@ mod reward;
 mod train;
 
 pub use agent::{random_shift, Agent, AgentConfig, UpdateMetrics};
+pub use curriculum::DemoCurriculum;
 pub use config::{ActionSpace, FlowClock, FlowSource, NoiseConfig, ObsKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
 pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};
 pub use noise::{perturb, PAPER_SETTINGS};

@@ -17,6 +17,7 @@ use std::time::Instant;
 
 use super::agent::{Agent, AgentConfig};
 use super::config::RlConfig;
+use super::curriculum::draw_share;
 use super::flow_env::FlowEnv;
 use super::replay::{Episode, Replay};
 use super::reward::RewardTerms;
@@ -108,6 +109,9 @@ pub struct EpisodeRow {
     /// Environment steps the scripted expert took before the policy (`rl.demo_resets`; 0: from the start).
     #[serde(default)]
     pub demo_steps: usize,
+    /// The share of the expert's steps drawn for a demo reset (none: a plain reset).
+    #[serde(default)]
+    pub demo_share: Option<f64>,
 }
 
 /// One evaluation.
@@ -271,8 +275,11 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
         let start = train_seed(cfg, seed, e);
         let noise_seed = 7_000_000 + e as u64;
         // Drawn only with demo resets on, so that runs without them keep their random streams.
+        let mut demo_share = None;
         let (mut obs, demo_steps) = if cfg.demo_resets > 0.0 && rng.random::<f64>() < cfg.demo_resets {
-            let share = rng.random::<f64>();
+            let history = rows.iter().filter_map(|r| r.demo_share.map(|s| (s, r.success)));
+            let share = draw_share(cfg.demo_curriculum, history, &mut rng);
+            demo_share = Some(share);
             env.reset_on_demo(start, noise_seed, share)?
         } else {
             (env.reset(start, noise_seed)?, 0)
@@ -318,6 +325,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
             critic_loss: last_loss,
             frames_per_s: fps,
             demo_steps,
+            demo_share,
         });
         let recent = &rows[rows.len().saturating_sub(20)..];
         let rate = recent.iter().filter(|r| r.success).count() as f64 / recent.len() as f64;
