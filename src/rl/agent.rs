@@ -136,6 +136,27 @@ impl Agent {
 
     /// One update of the critic (and encoder), the actor and the target.
     pub fn update(&mut self, batch: &Batch, std: f64, rng: &mut ChaCha8Rng) -> UpdateMetrics {
+        let (critic, repr) = self.update_critic(batch, std, rng);
+        let actor_loss = self.update_actor(repr, std, rng);
+        self.update_target();
+        let batch_reward = batch.reward.iter().map(|&r| r as f64).sum::<f64>() / batch.size as f64;
+        UpdateMetrics { actor_loss, batch_reward, ..critic }
+    }
+
+    /// The n-step TD target y = r_n + gamma^n min(Q1', Q2') of the target
+    /// critic at a' = mu(s') + clipped noise, and min(Q1', Q2'), each [B, 1].
+    fn td_target(&self, next_repr: Tensor<2>, reward: Tensor<2>, discount: Tensor<2>, std: f64, rng: &mut ChaCha8Rng) -> (Tensor<2>, Tensor<2>) {
+        let next_mu = self.actor.forward(next_repr.clone()).detach();
+        let next_action = self.sample_clipped(next_mu, std, rng).detach();
+        let (t1, t2) = self.target.forward(next_repr, next_action);
+        let target_v = t1.min_pair(t2).detach();
+        ((reward + discount * target_v.clone()).detach(), target_v)
+    }
+
+    /// One Adam step of the critic (and encoder) on the TD error; the actor
+    /// and the target stay as they are. Returns the losses and the batch's
+    /// encoded observations (detached) for the actor step.
+    fn update_critic(&mut self, batch: &Batch, std: f64, rng: &mut ChaCha8Rng) -> (UpdateMetrics, Tensor<2>) {
         let b = batch.size;
         let pixels = self.cfg.pixels;
         let obs = self.obs_tensor(&batch.obs, b, Some(rng));
@@ -143,35 +164,34 @@ impl Agent {
         let action = Tensor::<2>::from_data(TensorData::new(batch.action.clone(), [b, self.cfg.action_dim]), &self.device);
         let reward = Tensor::<2>::from_data(TensorData::new(batch.reward.clone(), [b, 1]), &self.device);
         let discount = Tensor::<2>::from_data(TensorData::new(batch.discount.clone(), [b, 1]), &self.device);
-
-        // Critic: y = r_n + gamma^n * min(Q1', Q2') at a' = mu(s') + clipped noise.
         let next_repr = self.qnet.encode(next, pixels).detach();
-        let next_mu = self.actor.forward(next_repr.clone()).detach();
-        let next_action = self.sample_clipped(next_mu, std, rng).detach();
-        let (t1, t2) = self.target.forward(next_repr, next_action);
-        let target_v = t1.min_pair(t2).detach();
-        let y = (reward + discount * target_v.clone()).detach();
+        let (y, target_v) = self.td_target(next_repr, reward, discount, std, rng);
         let repr = self.qnet.encode(obs, pixels);
         let (q1, q2) = self.qnet.critic.forward(repr.clone(), action);
         let critic_loss = (q1.clone() - y.clone()).square().mean() + (q2.clone() - y).square().mean();
-        let m_q = scalar(q1.clone().mean());
-        let m_critic = scalar(critic_loss.clone());
+        let metrics = UpdateMetrics { critic_loss: scalar(critic_loss.clone()), q: scalar(q1.mean()), target_q: scalar(target_v.mean()), ..Default::default() };
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.qnet);
         self.qnet = self.critic_opt.step(self.cfg.lr, self.qnet.clone(), grads);
+        (metrics, repr.detach())
+    }
 
-        // Actor: maximise min(Q1, Q2) of its own (noisy, clipped) action; the encoder is detached.
-        let repr = repr.detach();
+    /// One Adam step of the actor: maximise min(Q1, Q2) of its own (noisy,
+    /// clipped) action at `repr`; the critic and the encoder stay as they
+    /// are. Returns the actor loss.
+    fn update_actor(&mut self, repr: Tensor<2>, std: f64, rng: &mut ChaCha8Rng) -> f64 {
         let mu = self.actor.forward(repr.clone());
         let a = self.sample_clipped(mu, std, rng);
         let (q1, q2) = self.qnet.critic.forward(repr, a);
         let actor_loss = q1.min_pair(q2).mean().neg();
-        let m_actor = scalar(actor_loss.clone());
+        let loss = scalar(actor_loss.clone());
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
         self.actor = self.actor_opt.step(self.cfg.lr, self.actor.clone(), grads);
+        loss
+    }
 
+    /// The target critic moved `critic_tau` of the way to the critic.
+    fn update_target(&mut self) {
         self.target = self.target.clone().soft_update(&self.qnet.critic, self.cfg.critic_tau).no_grad();
-        let batch_reward = batch.reward.iter().map(|&r| r as f64).sum::<f64>() / b as f64;
-        UpdateMetrics { critic_loss: m_critic, actor_loss: m_actor, q: m_q, target_q: scalar(target_v.mean()), batch_reward }
     }
 
     /// Writes the networks to `dir` (SafeTensors, each atomically).
@@ -238,7 +258,114 @@ pub fn random_shift(pixels: &[u8], batch: usize, channels: usize, size: usize, p
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::{device, ComputeDevice};
     use rand::SeedableRng;
+
+    /// Every weight of a module, in the snapshot's order.
+    fn weights<M: ModuleSnapshot>(m: &M) -> Vec<f32> {
+        let mut out = Vec::new();
+        for t in m.collect(None, None, false) {
+            let (_, _, _, _, bytes) = t.into_parts().expect("a tensor snapshot");
+            out.extend(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])));
+        }
+        out
+    }
+
+    fn agent(seed: u64) -> Agent {
+        let cfg = AgentConfig { obs_dim: 3, pixels: None, action_dim: 2, feature_dim: 4, hidden_dim: 8, lr: 1e-2, critic_tau: 0.01, std_clip: 0.3, shift_pad: 0, seed };
+        Agent::new(cfg, &device(ComputeDevice::Flex, seed).unwrap())
+    }
+
+    /// Two transitions: the first bootstraps after 3 steps, the second ends its episode.
+    fn batch() -> Batch {
+        Batch {
+            obs: Obs::Vector(vec![0.1, -0.2, 0.3, 0.5, 0.0, -0.4]),
+            action: vec![0.2, -0.7, -0.1, 0.9],
+            reward: vec![1.5, -0.5],
+            discount: vec![0.99f32.powi(3), 0.0],
+            next_obs: Obs::Vector(vec![0.2, 0.1, -0.3, -0.6, 0.4, 0.2]),
+            size: 2,
+        }
+    }
+
+    fn values(t: Tensor<2>) -> Vec<f32> {
+        t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap()
+    }
+
+    #[test]
+    fn the_td_target_bootstraps_the_smaller_target_q_at_the_next_action() {
+        let a = agent(0);
+        let b = batch();
+        let t = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [2, 1]), &a.device);
+        let next = a.obs_tensor(&b.next_obs, 2, None);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        // With a vanishing std the next action is the actor's mean.
+        let (y, v) = a.td_target(next.clone(), t(b.reward.clone()), t(b.discount.clone()), 1e-9, &mut rng);
+        let (y, v) = (values(y), values(v));
+        let mu = a.actor.forward(next.clone()).clamp(-1.0 + ACTION_EPS, 1.0 - ACTION_EPS);
+        let (q1, q2) = a.target.forward(next, mu);
+        let (q1, q2) = (values(q1), values(q2));
+        for i in 0..2 {
+            assert!((v[i] - q1[i].min(q2[i])).abs() < 1e-6, "item {i}: min(Q1', Q2') {} against {} and {}", v[i], q1[i], q2[i]);
+            let expected = b.reward[i] + b.discount[i] * q1[i].min(q2[i]);
+            assert!((y[i] - expected).abs() < 1e-5, "item {i}: y {} against {expected}", y[i]);
+        }
+        assert_eq!(y[1], -0.5, "an episode's end does not bootstrap");
+        assert!(q1[0] != q2[0], "the twin critics differ, so the min matters");
+    }
+
+    #[test]
+    fn the_soft_update_moves_the_target_tau_of_the_way() {
+        let (a, b) = (agent(1), agent(2));
+        let (wt, wo) = (weights(&a.target), weights(&b.qnet.critic));
+        assert_eq!(wt.len(), wo.len());
+        for tau in [0.0, 0.01, 0.25, 1.0] {
+            let moved = weights(&a.target.clone().soft_update(&b.qnet.critic, tau));
+            for ((m, t), o) in moved.iter().zip(&wt).zip(&wo) {
+                let expected = (1.0 - tau as f32) * t + tau as f32 * o;
+                assert!((m - expected).abs() < 1e-6, "tau {tau}: {m} against {expected}");
+            }
+        }
+        // A fresh agent's target starts equal to its critic.
+        assert_eq!(weights(&a.target), weights(&a.qnet.critic));
+    }
+
+    #[test]
+    fn the_critic_step_leaves_the_actor_and_the_actor_step_the_critic() {
+        let mut a = agent(4);
+        let b = batch();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (actor0, critic0, target0) = (weights(&a.actor), weights(&a.qnet), weights(&a.target));
+        let (m, repr) = a.update_critic(&b, 0.2, &mut rng);
+        assert!(m.critic_loss.is_finite());
+        assert_eq!(weights(&a.actor), actor0, "the critic step changed the actor");
+        assert_eq!(weights(&a.target), target0, "the critic step changed the target");
+        let critic1 = weights(&a.qnet);
+        assert_ne!(critic1, critic0, "the critic step changed nothing");
+        a.update_actor(repr, 0.2, &mut rng);
+        assert_eq!(weights(&a.qnet), critic1, "the actor step changed the critic");
+        assert_ne!(weights(&a.actor), actor0, "the actor step changed nothing");
+        a.update_target();
+        let t = weights(&a.target);
+        let expected: Vec<f32> = target0.iter().zip(&critic1).map(|(t, c)| 0.99 * t + 0.01 * c).collect();
+        assert!(t.iter().zip(&expected).all(|(x, y)| (x - y).abs() < 1e-6), "the target moves 1% toward the critic");
+    }
+
+    #[test]
+    fn target_and_actor_noise_is_clipped_and_actions_stay_inside() {
+        let a = agent(6);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mu = Tensor::<2>::from_data(TensorData::new(vec![0.0f32, 0.95, -0.5, 0.2].repeat(64), [128, 2]), &a.device);
+        let x = values(a.sample_clipped(mu.clone(), 10.0, &mut rng));
+        let m = values(mu);
+        assert!(x.iter().zip(&m).all(|(x, m)| (x - m).abs() <= 0.3 + 1e-6), "noise beyond the clip of 0.3");
+        assert!(x.iter().all(|v| v.abs() < 1.0), "actions leave (-1, 1)");
+        assert!(x.iter().zip(&m).any(|(x, m)| (x - m).abs() > 0.29), "a std of 10 reaches the clip");
+        // Acting: the mean without noise, inside [-1, 1] with it.
+        let obs = Obs::Vector(vec![0.3, -0.1, 0.2]);
+        assert_eq!(a.act(&obs, 0.0, &mut rng), a.act(&obs, 0.0, &mut rng));
+        assert!(a.act(&obs, 5.0, &mut rng).iter().all(|v| v.abs() <= 1.0));
+    }
 
     #[test]
     fn random_shift_moves_whole_images_by_at_most_pad() {

@@ -321,3 +321,19 @@ impl RlConfig {
         self.std_from + (self.std_to - self.std_from) * mix
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::config::Config;
+
+    #[test]
+    fn the_exploration_std_falls_linearly_then_holds() {
+        let mut c = Config::quickstart().rl;
+        (c.std_from, c.std_to, c.std_steps) = (1.0, 0.1, 1000);
+        assert_eq!(c.stddev(0), 1.0);
+        assert!((c.stddev(500) - 0.55).abs() < 1e-12);
+        assert!((c.stddev(1000) - 0.1).abs() < 1e-12);
+        assert!((c.stddev(50_000) - 0.1).abs() < 1e-12, "it holds at the end value");
+        assert!((1..1000).all(|s| c.stddev(s) < c.stddev(s - 1)), "it falls every step");
+    }
+}
