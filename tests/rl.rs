@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use genflow::config::Config;
 use genflow::diffusion::FlowGenerator;
 use genflow::nn::{device, ComputeDevice};
-use genflow::rl::{ActionSpace, DemoCurriculum, FlowClock, FlowEnv, FlowSource, Obs, ObsKind, RewardKind};
+use genflow::rl::{ActionSpace, DemoCurriculum, FlowClock, FlowEnv, FlowSource, Obs, ObsKind, RewardKind, RlConfig};
 use genflow::robots::RobotKind;
 use genflow::tasks::ExpertNoise;
 
@@ -191,6 +191,16 @@ fn rows_without_speed(path: &Path) -> Vec<String> {
     text.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| *i != skip).map(|(_, v)| v).collect::<Vec<_>>().join(",")).collect()
 }
 
+/// Two runs of `cfg` from scratch (into `dir/a` and `dir/b`) give the same
+/// episodes; returns the first run's folder.
+fn trains_the_same_twice(cfg: &str, flow: &str, dir: &Path) -> PathBuf {
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    ok(&train_args(cfg, flow, a.to_str().unwrap()));
+    ok(&train_args(cfg, flow, b.to_str().unwrap()));
+    assert_eq!(rows_without_speed(&a.join("train.csv")), rows_without_speed(&b.join("train.csv")));
+    a
+}
+
 #[test]
 fn train_rl_is_deterministic_and_resumes_after_a_kill() {
     let flow = flow_model().to_str().unwrap().to_string();
@@ -199,11 +209,7 @@ fn train_rl_is_deterministic_and_resumes_after_a_kill() {
     c.rl.frames = 400;
     let cfg = write_config(&dir, &c);
     let cfg = cfg.to_str().unwrap();
-    // Two runs from scratch with the same seed give the same episodes.
-    let (a, b) = (dir.join("a"), dir.join("b"));
-    ok(&train_args(cfg, &flow, a.to_str().unwrap()));
-    ok(&train_args(cfg, &flow, b.to_str().unwrap()));
-    assert_eq!(rows_without_speed(&a.join("train.csv")), rows_without_speed(&b.join("train.csv")));
+    trains_the_same_twice(cfg, &flow, &dir);
     // A run killed after its first checkpoint goes on from there.
     let k = dir.join("killed");
     let mut child = Command::new(env!("CARGO_BIN_EXE_genflow")).args(train_args(cfg, &flow, k.to_str().unwrap())).stderr(std::process::Stdio::null()).spawn().unwrap();
@@ -257,11 +263,7 @@ fn frontier_demo_resets_log_their_shares_and_repeat() {
     c.rl.demo_curriculum = DemoCurriculum::Frontier;
     c.rl.flow_source = FlowSource::Expert;
     let cfg = write_config(&dir, &c);
-    let cfg = cfg.to_str().unwrap();
-    let (a, b) = (dir.join("a"), dir.join("b"));
-    ok(&train_args(cfg, &flow, a.to_str().unwrap()));
-    ok(&train_args(cfg, &flow, b.to_str().unwrap()));
-    assert_eq!(rows_without_speed(&a.join("train.csv")), rows_without_speed(&b.join("train.csv")));
+    let a = trains_the_same_twice(cfg.to_str().unwrap(), &flow, &dir);
     let rows = rows_without_speed(&a.join("train.csv"));
     let header: Vec<&str> = rows[0].split(',').collect();
     let (share, steps) = (header.iter().position(|&h| h == "demo_share").unwrap(), header.iter().position(|&h| h == "demo_steps").unwrap());
@@ -327,13 +329,18 @@ fn the_best_policy_is_kept_and_eval_uses_it() {
 
 /// The tiny RL env with the expert's own flow as the target, one env step per action.
 fn expert_flow_env(clock: FlowClock) -> FlowEnv {
+    expert_flow_env_with(|c| c.flow_clock = clock)
+}
+
+/// `expert_flow_env` with `edit` applied to its config.
+fn expert_flow_env_with(edit: impl FnOnce(&mut RlConfig)) -> FlowEnv {
     let mut c = tiny().rl;
     c.flow_source = FlowSource::Expert;
-    c.flow_clock = clock;
     c.flow_checkpoint = Some(flow_model().to_path_buf());
     c.action_space = ActionSpace::Full;
     c.action_repeat = 1;
     c.episode_steps = 100;
+    edit(&mut c);
     let generator = Rc::new(FlowGenerator::open(flow_model(), device(ComputeDevice::Flex, 0).unwrap()).unwrap());
     FlowEnv::new(&c, Some(generator)).unwrap()
 }
@@ -430,14 +437,7 @@ fn the_tool_offset_is_the_tool_from_the_first_frames_object_centroid() {
     // rl.tool_offset: the flow observation gains (tool - first-frame 3-D
     // keypoint centroid) in decimetres, just before the progress input.
     let plain = expert_flow_env(FlowClock::Episode);
-    let mut c = tiny().rl;
-    c.flow_source = FlowSource::Expert;
-    c.flow_checkpoint = Some(flow_model().to_path_buf());
-    c.action_space = ActionSpace::Full;
-    c.action_repeat = 1;
-    c.tool_offset = true;
-    let generator = Rc::new(FlowGenerator::open(flow_model(), device(ComputeDevice::Flex, 0).unwrap()).unwrap());
-    let mut env = FlowEnv::new(&c, Some(generator)).unwrap();
+    let mut env = expert_flow_env_with(|c| c.tool_offset = true);
     assert_eq!(env.obs_spec().0, plain.obs_spec().0 + 3);
     let offset = |obs: &Obs| {
         let Obs::Vector(v) = obs else { panic!("vector observations") };
