@@ -220,10 +220,15 @@ impl Agent {
 
 fn finite<M: ModuleSnapshot>(m: &M) -> bool {
     m.collect(None, None, false).into_iter().all(|t| match t.into_parts() {
-        Ok((_, burn::tensor::DType::F32, _, _, bytes)) => bytes.chunks_exact(4).all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite()),
+        Ok((_, burn::tensor::DType::F32, _, _, bytes)) => f32_values(&bytes).all(f32::is_finite),
         Ok(_) => true,
         Err(_) => false,
     })
+}
+
+/// The little-endian f32 values of a tensor snapshot's bytes.
+fn f32_values(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
+    bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
 }
 
 fn scalar(t: Tensor<1>) -> f64 {
@@ -266,7 +271,7 @@ mod tests {
         let mut out = Vec::new();
         for t in m.collect(None, None, false) {
             let (_, _, _, _, bytes) = t.into_parts().expect("a tensor snapshot");
-            out.extend(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])));
+            out.extend(f32_values(&bytes));
         }
         out
     }
