@@ -16,7 +16,36 @@ pub struct StepInfo {
     pub phase: Phase,
     /// The episode is over: success or the step limit.
     pub done: bool,
+    /// Physics that went wrong in this step (contact failures a learner
+    /// cannot be blamed for).
+    pub mishap: Mishap,
 }
+
+/// Signs that contact physics broke in a step: an object pressed into
+/// what it rests on, or thrown faster than the robot can move it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Mishap {
+    /// An object geom penetrates another geom by more than `SUNK_DEPTH`
+    /// (through the table, or crushed into the robot).
+    pub sunk: bool,
+    /// An object body moved faster than `LAUNCH_SPEED` over the step.
+    pub launched: bool,
+}
+
+impl Mishap {
+    pub fn any(self) -> bool {
+        self.sunk || self.launched
+    }
+}
+
+/// Penetration (metres) past which a contact counts as going through:
+/// MuJoCo's soft contacts settle at a few millimetres under heavy load.
+pub const SUNK_DEPTH: f64 = 0.01;
+/// Object speed (m/s, averaged over one control period) that counts as a
+/// launch: twice the fastest the UR5's tool moves (3 cm per 0.1 s) and
+/// far above what any expert produces when carrying (measured in
+/// docs/design/ur5-arm.md).
+pub const LAUNCH_SPEED: f64 = 0.6;
 
 pub struct Env {
     world: World,
@@ -27,6 +56,8 @@ pub struct Env {
     init: Init,
     /// The previous step's state (Meta-World's frame stack), for tasks with one.
     prev_state: Option<[f64; 18]>,
+    /// Object body positions after the last step (for `Mishap::launched`).
+    object_pos: Vec<[f64; 3]>,
 }
 
 impl Env {
@@ -44,7 +75,7 @@ impl Env {
             RobotKind::Sawyer => Box::new(Sawyer::new(&mut world, task.sawyer_limits().unwrap_or_default())?),
         };
         let camera = world.camera_id(task.camera())?;
-        Ok(Self { world, robot, task, camera, steps: 0, init: Init::default(), prev_state: None })
+        Ok(Self { world, robot, task, camera, steps: 0, init: Init::default(), prev_state: None, object_pos: Vec::new() })
     }
 
     pub fn spec(&self) -> &'static TaskSpec {
@@ -91,6 +122,7 @@ impl Env {
         self.task.after_robot_reset(&mut self.world, init).context("initial condition")?;
         self.world.forward();
         self.prev_state = self.current_state();
+        self.object_pos = self.object_positions();
         self.steps = 0;
         self.init = init.clone();
         Ok(self.phase())
@@ -103,7 +135,27 @@ impl Env {
         self.world.forward();
         self.steps += 1;
         let phase = self.phase();
-        Ok(StepInfo { phase, done: phase.success || self.steps >= self.max_steps() })
+        let mishap = self.mishap();
+        Ok(StepInfo { phase, done: phase.success || self.steps >= self.max_steps(), mishap })
+    }
+
+    fn object_positions(&self) -> Vec<[f64; 3]> {
+        self.task.object_bodies().iter().map(|&b| self.world.body_pos(b)).collect()
+    }
+
+    /// This step's mishaps; moves the launch reference to the new positions.
+    fn mishap(&mut self) -> Mishap {
+        let now = self.object_positions();
+        let period = self.robot.control_period(&self.world).max(1e-9);
+        let launched = now.iter().zip(&self.object_pos).any(|(a, b)| {
+            let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+            d / period > LAUNCH_SPEED
+        });
+        self.object_pos = now;
+        let objects = self.task.object_bodies();
+        let is_object = |g: i32| g >= 0 && objects.contains(&self.world.geom_body(g as usize));
+        let sunk = self.world.contacts().iter().any(|c| (is_object(c.geom[0]) || is_object(c.geom[1])) && c.dist < -SUNK_DEPTH);
+        Mishap { sunk, launched }
     }
 
     fn current_state(&self) -> Option<[f64; 18]> {

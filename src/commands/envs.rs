@@ -55,18 +55,35 @@ pub struct CheckSummary {
     pub policy: Policy,
     pub episodes: usize,
     pub seed: u64,
+    /// Std of the Gaussian noise added to every action dimension, in
+    /// units of that dimension's half range.
+    pub action_noise: f64,
     pub success_rate: f64,
+    /// Episodes in which an object went through a surface or was launched
+    /// (`env::Mishap`), at any step.
+    pub sunk_episodes: usize,
+    pub launched_episodes: usize,
     pub mean_length: f64,
     pub env_steps_per_s: f64,
     pub physics_steps_per_s: f64,
 }
 
 /// Runs `episodes` episodes of `policy` and measures success and speed.
-pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: Policy, noise: ExpertNoise, json: bool) -> Result<CheckSummary> {
+/// `action_noise` adds Gaussian noise of that std (in units of each
+/// dimension's half range) to every action before it is applied, as a
+/// measure of how much exploration noise the task forgives.
+pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: Policy, noise: ExpertNoise, action_noise: f64, json: bool) -> Result<CheckSummary> {
+    if episodes == 0 {
+        bail!("--episodes: expected at least 1 episode, got 0");
+    }
+    if !(action_noise.is_finite() && action_noise >= 0.0) {
+        bail!("--action-noise: expected a non-negative number, got {action_noise}");
+    }
     let mut env = Env::new(task, robot)?;
     let (low, high) = env.robot().action_bounds();
     let bar = progress(episodes as u64, "episodes");
     let (mut successes, mut steps, mut physics) = (0usize, 0usize, 0usize);
+    let (mut sunk, mut launched) = (0usize, 0usize);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED);
     let start = Instant::now();
     for ep in 0..episodes {
@@ -74,17 +91,31 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: P
         env.reset(ep_seed)?;
         let t0 = env.world().time();
         let mut expert = env.expert(noise, ep_seed);
+        // Its own stream per episode, so episode k's noise does not depend on
+        // how long the episodes before it ran.
+        let mut noise_rng = ChaCha8Rng::seed_from_u64(ep_seed ^ 0xAC71_0000_0015_E000);
+        let (mut ep_sunk, mut ep_launched) = (false, false);
         loop {
-            let action: Vec<f64> = match policy {
+            let mut action: Vec<f64> = match policy {
                 Policy::Expert => env.expert_action(expert.as_mut()),
                 Policy::Random => low.iter().zip(&high).map(|(l, h)| rng.random_range(*l..=*h)).collect(),
             };
+            if action_noise > 0.0 {
+                for (i, a) in action.iter_mut().enumerate() {
+                    let z: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut noise_rng);
+                    *a = (*a + action_noise * 0.5 * (high[i] - low[i]) * z).clamp(low[i], high[i]);
+                }
+            }
             let info = env.step(&action)?;
+            ep_sunk |= info.mishap.sunk;
+            ep_launched |= info.mishap.launched;
             if info.done {
                 successes += info.phase.success as usize;
                 break;
             }
         }
+        sunk += ep_sunk as usize;
+        launched += ep_launched as usize;
         steps += env.steps();
         physics += ((env.world().time() - t0) / env.world().timestep()).round() as usize;
         bar.inc(1);
@@ -97,15 +128,18 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: P
         policy,
         episodes,
         seed,
+        action_noise,
         success_rate: successes as f64 / episodes as f64,
+        sunk_episodes: sunk,
+        launched_episodes: launched,
         mean_length: steps as f64 / episodes as f64,
         env_steps_per_s: steps as f64 / secs,
         physics_steps_per_s: physics as f64 / secs,
     };
     emit(&summary, json, |s| {
         format!(
-            "{} on {} ({:?} policy, {} episodes, seed {}): success {:.1}%, mean length {:.1} steps, {:.0} env steps/s, {:.0} physics steps/s",
-            s.task, s.robot, s.policy, s.episodes, s.seed, 100.0 * s.success_rate, s.mean_length, s.env_steps_per_s, s.physics_steps_per_s
+            "{} on {} ({:?} policy, action noise {}, {} episodes, seed {}): success {:.1}%, sunk {} / launched {} episodes, mean length {:.1} steps, {:.0} env steps/s, {:.0} physics steps/s",
+            s.task, s.robot, s.policy, s.action_noise, s.episodes, s.seed, 100.0 * s.success_rate, s.sunk_episodes, s.launched_episodes, s.mean_length, s.env_steps_per_s, s.physics_steps_per_s
         )
     })?;
     Ok(summary)
