@@ -87,7 +87,8 @@ rl:
   pixels_size: 84
   # c: R_delta reaches 0 at half an image width. success: the paper's 1.0 equals the best
   # shaped step (alpha + beta), so releasing the mug on the plate was barely worth it.
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 2.0, reach_open: false, reach: 1.0}
+  # latch_subgoal: after the grasp, alpha + beta R_delta for the rest of the episode, also after a release (the paper's phases).
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 2.0, reach_open: false, reach: 1.0, latch_subgoal: true}
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99
   nstep: 3

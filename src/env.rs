@@ -147,14 +147,25 @@ impl Env {
     fn mishap(&mut self) -> Mishap {
         let now = self.object_positions();
         let period = self.robot.control_period(&self.world).max(1e-9);
-        let launched = now.iter().zip(&self.object_pos).any(|(a, b)| {
-            let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
-            d / period > LAUNCH_SPEED
-        });
-        self.object_pos = now;
+        let speed = now
+            .iter()
+            .zip(&self.object_pos)
+            .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt() / period)
+            .fold(0.0, f64::max);
+        let launched = speed > LAUNCH_SPEED;
         let objects = self.task.object_bodies();
         let is_object = |g: i32| g >= 0 && objects.contains(&self.world.geom_body(g as usize));
-        let sunk = self.world.contacts().iter().any(|c| (is_object(c.geom[0]) || is_object(c.geom[1])) && c.dist < -SUNK_DEPTH);
+        let mut sunk = false;
+        for c in self.world.contacts() {
+            if (is_object(c.geom[0]) || is_object(c.geom[1])) && c.dist < -SUNK_DEPTH {
+                sunk = true;
+                tracing::debug!(geom1 = c.geom[0], geom2 = c.geom[1], depth = -c.dist, step = self.steps, "object pressed into a surface");
+            }
+        }
+        if launched {
+            tracing::debug!(step = self.steps, speed, from = ?self.object_pos, to = ?now, "object launched");
+        }
+        self.object_pos = now;
         Mishap { sunk, launched }
     }
 

@@ -309,6 +309,10 @@ enum EnvsCommand {
         /// Gaussian noise added to every action, std in units of the action bound (0.3 = 30% of it).
         #[arg(long, default_value_t = 0.0)]
         action_noise: f64,
+        /// Which action dimensions get the noise: those train-rl's action space drives
+        /// (position: translation and gripper, train-rl's default; full: every dimension).
+        #[arg(long, value_enum, default_value = "position")]
+        noise_dims: genflow::rl::ActionSpace,
     },
     /// Load an MJCF file and summarise it.
     Inspect {
@@ -436,10 +440,10 @@ fn run(cli: Cli) -> Result<()> {
             match command {
                 EnvsCommand::List => commands::envs::list(common.json),
                 EnvsCommand::Inspect { mjcf } => commands::envs::inspect(&mjcf, common.json),
-                EnvsCommand::Check { env, episodes, policy, action_noise } => {
+                EnvsCommand::Check { env, episodes, policy, action_noise, noise_dims } => {
                     let r = resolve(&cfg, &env);
                     let n = episodes.unwrap_or(cfg.envs.episodes);
-                    commands::envs::check(&r.task, r.robot, n, r.seed, policy, noise(&cfg), action_noise, common.json).map(|_| ())
+                    commands::envs::check(&r.task, r.robot, n, r.seed, policy, noise(&cfg), action_noise, noise_dims, common.json).map(|_| ())
                 }
                 EnvsCommand::Rollout { env, init, actions, dump } => {
                     let r = resolve(&cfg, &env);

@@ -124,3 +124,103 @@ fn ur5_follows_cartesian_actions() {
     assert!(end.rotation.angle_to(&start.rotation) < 2f64.to_radians(), "orientation held");
     let _ = UnitQuaternion::<f64>::identity();
 }
+
+/// The UR5 pressed down onto the mug's rim: the command cannot wind up
+/// (the tool rises as soon as it is told to), and the mug is neither
+/// pushed through the table nor thrown.
+#[test]
+fn ur5_pressing_on_the_mug_does_not_wind_up_or_sink_it() {
+    use genflow::env::Env;
+    let mut env = Env::new("pick-n-place", genflow::robots::RobotKind::Ur5).unwrap();
+    env.reset(3).unwrap();
+    let mug = env.world().body_pos(env.task().object_bodies()[0]);
+    // Over the mug with the fingers across its rim (3 cm off its axis along the
+    // closing axis, world x), then straight down for 15 steps.
+    let over = [mug[0] + 0.03, mug[1], 0.2];
+    for _ in 0..25 {
+        let ee = env.robot().ee_pose(env.world()).position;
+        let a: Vec<f64> = (0..3).map(|i| ((over[i] - ee[i]) / 0.03).clamp(-1.0, 1.0)).chain([0.0, 0.0, 0.0, -1.0]).collect();
+        env.step(&a).unwrap();
+    }
+    let mut blocked_at = 0.0;
+    for _ in 0..15 {
+        let info = env.step(&[0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
+        assert!(!info.mishap.any(), "pressing on the rim: {:?}", info.mishap);
+        blocked_at = env.robot().ee_pose(env.world()).position.z;
+    }
+    let mug_now = env.world().body_pos(env.task().object_bodies()[0]);
+    assert!(mug_now[2] > mug[2] - 0.005, "the mug stays on the table top: z {:.4} from {:.4}", mug_now[2], mug[2]);
+    assert!(blocked_at > 0.09, "the finger rests on the rim (tool at z {blocked_at:.3})");
+    // One step up moves the tool up at once: nothing wound up below it.
+    env.step(&[0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
+    let up = env.robot().ee_pose(env.world()).position.z - blocked_at;
+    // (Before the command was anchored to the measured pose it did not rise at
+    // all: the target had run 11 cm below, to the old tool floor.)
+    assert!(up > 0.01, "one step up after 15 blocked steps down rose {up:.4} m");
+}
+
+/// The tool floor keeps the fingertips off the table however hard the
+/// policy pushes down.
+#[test]
+fn ur5_fingertips_stay_above_the_table() {
+    use genflow::env::Env;
+    let mut env = Env::new("pick-n-place", genflow::robots::RobotKind::Ur5).unwrap();
+    env.reset(3).unwrap();
+    // Away from the mug and the plate.
+    for _ in 0..40 {
+        let ee = env.robot().ee_pose(env.world()).position;
+        let a: Vec<f64> = [(0.3 - ee.x) / 0.03, (-0.3 - ee.y) / 0.03, -1.0].iter().map(|v| v.clamp(-1.0, 1.0)).chain([0.0, 0.0, 0.0, 1.0]).collect();
+        env.step(&a).unwrap();
+    }
+    let z = env.robot().ee_pose(env.world()).position.z;
+    assert!(z > 0.025 && z < 0.04, "tool centre at z {z:.4}: the fingertips (2.5 cm below it) stay above the table top");
+    let table = env.world().geom_id("table_top").unwrap();
+    for c in env.world().contacts() {
+        let touches_table = c.geom[0] as usize == table || c.geom[1] as usize == table;
+        let robot = [c.geom[0], c.geom[1]].iter().any(|&g| env.robot().bodies().contains(&env.world().geom_body(g as usize)));
+        assert!(!(touches_table && robot), "the gripper touches the table");
+    }
+}
+
+/// The gripper closes at a limited rate: one control period closes it
+/// less than half way, three close it.
+#[test]
+fn ur5_gripper_closes_over_a_quarter_second() {
+    let mut world = World::from_file(asset("scenes/pick_n_place_ur5.xml")).unwrap();
+    let mut robot = Ur5::new(&world).unwrap();
+    robot.reset(&mut world, Some([0.45, 0.2, 0.25])).unwrap();
+    assert!(robot.gripper_opening(&world) > 0.99);
+    let close = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+    robot.apply_action(&mut world, &close).unwrap();
+    let after_one = robot.gripper_opening(&world);
+    robot.apply_action(&mut world, &close).unwrap();
+    robot.apply_action(&mut world, &close).unwrap();
+    let after_three = robot.gripper_opening(&world);
+    assert!(after_one > 0.5, "opening {after_one:.3} after one 0.1 s period");
+    assert!(after_three < 0.05, "opening {after_three:.3} after three periods");
+}
+
+/// The mishap monitor sees an object thrown and one pushed into the table.
+#[test]
+fn mishaps_are_detected() {
+    use genflow::env::Env;
+    let mut env = Env::new("pick-n-place", genflow::robots::RobotKind::Ur5).unwrap();
+    env.reset(3).unwrap();
+    let quiet = env.step(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
+    assert!(!quiet.mishap.any(), "a resting mug: {:?}", quiet.mishap);
+    // Throw the mug sideways at 3 m/s.
+    let mug_joint = env.world().joint_id("mug_free").unwrap();
+    let dof = env.world().joint_dof_addr(mug_joint);
+    env.world_mut().data_mut().qvel_mut()[dof + 1] = 3.0;
+    let thrown = env.step(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
+    assert!(thrown.mishap.launched && !thrown.mishap.sunk, "{:?}", thrown.mishap);
+    // Press the plate (a mocap body, so nothing stops it) 3 cm into the mug's top.
+    env.reset(3).unwrap();
+    let mug = env.world().body_pos(env.task().object_bodies()[0]);
+    let plate = env.world().body_id("plate").unwrap();
+    let mocap = env.world().model().body_mocapid()[plate] as usize;
+    env.world_mut().data_mut().mocap_pos_mut()[mocap] = [mug[0], mug[1], 2.0 * 0.045 + 0.005 - 0.03];
+    env.world_mut().forward();
+    let sunk = env.step(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
+    assert!(sunk.mishap.sunk, "{:?}", sunk.mishap);
+}

@@ -21,14 +21,21 @@
     ur5_tcp = (0.45, 0, 0.25) in the world, rotation matrix diag(1, -1, -1), quat (0 1 0 0):
     tcp z (approach) = world -z, tcp y (finger opening axis) = world -y, tcp x = world +x.
 
-  Gripper: actuator ur5_gripper_act, ctrl in [0, 1]: 0 = fully open (10 cm between pads),
-  1 = closed. It servos the pad gap (tendon ur5_gripper_gap, m) to 0.10 * (1 - ctrl),
-  squeezing with 400 N/m * (gap - target): ~26 N per pad on the 6.6 cm mug at ctrl = 1.
-  The stroke was 8 cm until session 5: 7 mm of clearance each side of the mug left a
-  1 cm wide band of tool positions along the closing axis that took the mug (a pad
-  landed on the rim elsewhere), too narrow for an RL policy to find. At 10 cm the band
-  is 3.5 cm wide (tool within 1.5 cm of the mug's axis). 12 cm gives 5 cm, but the
-  finger links then touch the drawer front in `opening` (its expert fell to 75%).
+  Gripper: actuator ur5_gripper_act, a rate command: act in [0, 1] (0 = fully open, 10 cm
+  between pads; 1 = closed) integrates ctrl in [-4, 4] per second, so a full close takes
+  0.25 s. It servos the pad gap (tendon ur5_gripper_gap, m) toward 0.10 - 0.12 * act
+  (2 cm past closed, so that thin handles are squeezed too) at 400 N/m, capped at 20 N:
+  ~20 N on the 6.6 cm mug, ~15 N on the drawer's 1.8 cm bar.
+  Pads are 4.4 cm wide (tcp x) and 4 cm tall. With 2.4 cm pads a close that caught the
+  mug on a pad's edge squeezed it out sideways like a bar of soap (a mug thrown across
+  the table in three steps); at 6 cm the pads caught the drawer handle's posts.
+  The stroke was 8 cm until the quickstart's first RL runs: 7 mm of clearance each side of
+  the mug left a 1 cm band of tool positions along the closing axis that took the mug.
+  At 10 cm the band is 3.5 cm wide. 12 cm gives 5 cm, but the finger links then touch the
+  drawer front in `opening` (its expert fell to 75%).
+  Arm servos are force-limited (40 N m on the big joints, 10 N m on the wrists; the
+  experts' success is unchanged with them), so a finger pressed on the mug's rim cannot
+  push the mug through the table. Measurements: docs/design/ur5-arm.md.
 -->
 <mujoco model="ur5">
   <compiler angle="radian"/>
@@ -119,14 +126,14 @@
                       <joint name="ur5_left_finger_joint" axis="0 1 0"/>
                       <inertial pos="0 0.012 0.05" mass="0.05" diaginertia="3.5e-5 3.5e-5 4e-6"/>
                       <geom pos="0 0.014 0.045" size="0.01 0.006 0.045"/>
-                      <geom name="ur5_left_pad_geom" class="ur5/pad" pos="0 0.004 0.065" size="0.012 0.004 0.02"/>
+                      <geom name="ur5_left_pad_geom" class="ur5/pad" pos="0 0.004 0.065" size="0.022 0.004 0.02"/>
                       <site name="ur5_left_pad" pos="0 0 0.065" size="0.004" group="4"/>
                     </body>
                     <body name="ur5_right_finger" childclass="ur5/finger" pos="0 -0.05 0.04" gravcomp="1">
                       <joint name="ur5_right_finger_joint" axis="0 -1 0"/>
                       <inertial pos="0 -0.012 0.05" mass="0.05" diaginertia="3.5e-5 3.5e-5 4e-6"/>
                       <geom pos="0 -0.014 0.045" size="0.01 0.006 0.045"/>
-                      <geom name="ur5_right_pad_geom" class="ur5/pad" pos="0 -0.004 0.065" size="0.012 0.004 0.02"/>
+                      <geom name="ur5_right_pad_geom" class="ur5/pad" pos="0 -0.004 0.065" size="0.022 0.004 0.02"/>
                       <site name="ur5_right_pad" pos="0 0 0.065" size="0.004" group="4"/>
                     </body>
                   </body>
@@ -157,16 +164,21 @@
   </equality>
 
   <!-- joint servos, ctrl = target angle (rad). kv ~ critical damping at home inertia;
-       settles to < 1 mm at the tcp in ~0.1-0.3 s. No force limits (targets are assumed smooth). -->
+       settles to < 1 mm at the tcp in ~0.1-0.3 s. Force-limited (see the header). -->
   <actuator>
-    <position name="ur5_shoulder_pan_act" class="ur5" joint="ur5_shoulder_pan" kp="6000" kv="160"/>
-    <position name="ur5_shoulder_lift_act" class="ur5" joint="ur5_shoulder_lift" kp="10000" kv="300"/>
-    <position name="ur5_elbow_act" class="ur5" joint="ur5_elbow" kp="5000" kv="150" ctrlrange="-3.1415927 3.1415927"/>
-    <position name="ur5_wrist_1_act" class="ur5" joint="ur5_wrist_1" kp="1000" kv="25"/>
-    <position name="ur5_wrist_2_act" class="ur5" joint="ur5_wrist_2" kp="800" kv="20"/>
-    <position name="ur5_wrist_3_act" class="ur5" joint="ur5_wrist_3" kp="600" kv="17"/>
-    <!-- force = 400 * (0.10 * (1 - ctrl) - gap) - 10 * d(gap)/dt, ctrl 0 = open, 1 = closed -->
-    <general name="ur5_gripper_act" tendon="ur5_gripper_gap" ctrlrange="0 1"
-             gainprm="-40" biastype="affine" biasprm="40 -400 -10" forcerange="-40 40"/>
+    <position name="ur5_shoulder_pan_act" class="ur5" joint="ur5_shoulder_pan" kp="6000" kv="160" forcerange="-40 40"/>
+    <position name="ur5_shoulder_lift_act" class="ur5" joint="ur5_shoulder_lift" kp="10000" kv="300" forcerange="-40 40"/>
+    <position name="ur5_elbow_act" class="ur5" joint="ur5_elbow" kp="5000" kv="150" ctrlrange="-3.1415927 3.1415927" forcerange="-40 40"/>
+    <position name="ur5_wrist_1_act" class="ur5" joint="ur5_wrist_1" kp="1000" kv="25" forcerange="-10 10"/>
+    <position name="ur5_wrist_2_act" class="ur5" joint="ur5_wrist_2" kp="800" kv="20" forcerange="-10 10"/>
+    <position name="ur5_wrist_3_act" class="ur5" joint="ur5_wrist_3" kp="600" kv="17" forcerange="-10 10"/>
+    <!-- The gripper's command is a rate: act (0 = open, 1 = closed) integrates ctrl in
+         [-4, 4] per second, so open-to-closed takes 0.25 s, as a real parallel gripper's
+         stroke does, instead of a jump of the target within one physics step.
+         force = 400 * (0.10 - 0.12 * act - gap) - 10 * d(gap)/dt, at most 20 N: an off-axis
+         close pushes the mug toward the centre instead of launching it. -->
+    <general name="ur5_gripper_act" tendon="ur5_gripper_gap" ctrlrange="-4 4"
+             dyntype="integrator" actlimited="true" actrange="0 1"
+             gainprm="-48" biastype="affine" biasprm="40 -400 -10" forcerange="-20 20"/>
   </actuator>
 </mujoco>

@@ -11,6 +11,7 @@ use super::{emit, progress};
 use crate::config::parse_yaml;
 use crate::env::Env;
 use crate::io::{read_npy_f64, Npz};
+use crate::rl::ActionSpace;
 use crate::robots::RobotKind;
 use crate::tasks::{self, ExpertNoise, Init};
 
@@ -58,6 +59,8 @@ pub struct CheckSummary {
     /// Std of the Gaussian noise added to every action dimension, in
     /// units of that dimension's half range.
     pub action_noise: f64,
+    /// The dimensions the noise goes to (those a policy in this action space drives).
+    pub noise_dims: ActionSpace,
     pub success_rate: f64,
     /// Episodes in which an object went through a surface or was launched
     /// (`env::Mishap`), at any step.
@@ -72,7 +75,7 @@ pub struct CheckSummary {
 /// `action_noise` adds Gaussian noise of that std (in units of each
 /// dimension's half range) to every action before it is applied, as a
 /// measure of how much exploration noise the task forgives.
-pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: Policy, noise: ExpertNoise, action_noise: f64, json: bool) -> Result<CheckSummary> {
+pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: Policy, noise: ExpertNoise, action_noise: f64, noise_dims: ActionSpace, json: bool) -> Result<CheckSummary> {
     if episodes == 0 {
         bail!("--episodes: expected at least 1 episode, got 0");
     }
@@ -101,7 +104,8 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: P
                 Policy::Random => low.iter().zip(&high).map(|(l, h)| rng.random_range(*l..=*h)).collect(),
             };
             if action_noise > 0.0 {
-                for (i, a) in action.iter_mut().enumerate() {
+                let dim = action.len();
+                for (i, a) in action.iter_mut().enumerate().filter(|(i, _)| noise_dims.drives(*i, dim)) {
                     let z: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut noise_rng);
                     *a = (*a + action_noise * 0.5 * (high[i] - low[i]) * z).clamp(low[i], high[i]);
                 }
@@ -129,6 +133,7 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: P
         episodes,
         seed,
         action_noise,
+        noise_dims,
         success_rate: successes as f64 / episodes as f64,
         sunk_episodes: sunk,
         launched_episodes: launched,
@@ -138,8 +143,8 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: P
     };
     emit(&summary, json, |s| {
         format!(
-            "{} on {} ({:?} policy, action noise {}, {} episodes, seed {}): success {:.1}%, sunk {} / launched {} episodes, mean length {:.1} steps, {:.0} env steps/s, {:.0} physics steps/s",
-            s.task, s.robot, s.policy, s.action_noise, s.episodes, s.seed, 100.0 * s.success_rate, s.sunk_episodes, s.launched_episodes, s.mean_length, s.env_steps_per_s, s.physics_steps_per_s
+            "{} on {} ({:?} policy, action noise {} on {:?} dims, {} episodes, seed {}): success {:.1}%, sunk {} / launched {} episodes, mean length {:.1} steps, {:.0} env steps/s, {:.0} physics steps/s",
+            s.task, s.robot, s.policy, s.action_noise, s.noise_dims, s.episodes, s.seed, 100.0 * s.success_rate, s.sunk_episodes, s.launched_episodes, s.mean_length, s.env_steps_per_s, s.physics_steps_per_s
         )
     })?;
     Ok(summary)

@@ -71,13 +71,25 @@ impl ObsKind {
 }
 
 /// Which action dimensions the policy drives.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ActionSpace {
     /// Every dimension of the robot's action (UR5: 6-D end-effector displacement + gripper).
     Full,
     /// Translation and gripper only; rotations held at zero (4-D, like Meta-World's).
     Position,
+}
+
+impl ActionSpace {
+    /// Whether dimension `i` of a robot action of `dim` numbers is driven
+    /// by a policy in this space (every robot's action starts with xyz and
+    /// ends with the gripper).
+    pub fn drives(self, i: usize, dim: usize) -> bool {
+        match self {
+            ActionSpace::Full => true,
+            ActionSpace::Position => i < 3 || i + 1 == dim,
+        }
+    }
 }
 
 /// How episode steps map onto the generated flow's frames.
@@ -131,6 +143,20 @@ pub struct RewardConfig {
     /// so the sub-goal, flow and success terms alone shape the approach).
     #[serde(default = "one")]
     pub reach: f64,
+    /// Once the sub-goal (grasp or contact) has held in an episode, pay the
+    /// after-sub-goal reward (alpha + beta R_delta) for the rest of it, also
+    /// after a release: the paper's phases are stages of the episode
+    /// ("after the sub-goal"), not the grasp of the moment. With `false`
+    /// (the instantaneous reading genflow used first) releasing the mug
+    /// over the plate drops the reward to the reaching term unless the
+    /// placement already counts as complete, so policies learned to hold
+    /// the mug instead of placing it (docs/design/reward.md).
+    #[serde(default = "yes")]
+    pub latch_subgoal: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// The noise model on the generated flow (supplementary 5.1).

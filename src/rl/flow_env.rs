@@ -110,6 +110,11 @@ pub struct FlowEnv {
     /// Environment steps the scripted expert (without noise) takes to
     /// complete the task from each start seen by `reset_on_demo`.
     demo_steps: HashMap<u64, usize>,
+    /// The gripper command of the last action (1 close, -1 open; -1 at a
+    /// reset): the measured opening alone cannot tell a gripper that is
+    /// closing from one that is opening, nor a closed empty gripper from
+    /// one closing on the mug.
+    grip_command: f32,
 }
 
 impl FlowEnv {
@@ -165,6 +170,7 @@ impl FlowEnv {
             action_dim,
             expert_env: None,
             demo_steps: HashMap::new(),
+            grip_command: -1.0,
         })
     }
 
@@ -177,7 +183,7 @@ impl FlowEnv {
     pub fn obs_spec(&self) -> (usize, Option<(usize, usize)>) {
         let robot = self.env.robot().proprio(self.env.world()).len();
         match self.cfg.obs {
-            ObsKind::Flow => (robot + 14 + if self.cfg.tool_offset { 3 } else { 0 }, None),
+            ObsKind::Flow => (robot + 15 + if self.cfg.tool_offset { 3 } else { 0 }, None),
             ObsKind::Keypoints => (robot + 3 * self.cfg.keypoints + 1, None),
             ObsKind::Pixels => (3 * self.cfg.pixels_size * self.cfg.pixels_size, Some((3, self.cfg.pixels_size))),
             ObsKind::State => match self.env.state_obs() {
@@ -269,6 +275,9 @@ impl FlowEnv {
         let mut expert = self.env.expert(ExpertNoise::NONE, seed);
         for _ in 0..steps {
             let action = self.env.expert_action(expert.as_mut());
+            if let Some(&g) = action.last() {
+                self.grip_command = if g > 0.0 { 1.0 } else { -1.0 };
+            }
             let info = self.env.step(&action)?;
             self.steps += 1;
             self.tick(info.phase.subgoal);
@@ -292,6 +301,7 @@ impl FlowEnv {
         self.steps = 0;
         self.clock = 0;
         self.subgoal_seen = false;
+        self.grip_command = -1.0;
         let frame = self.env.render(&mut self.renderer, true)?;
         let seg = self.env.segment(&mut self.renderer)?;
         let flow = self.episode_flow(seed, &frame, &seg)?;
@@ -397,6 +407,9 @@ impl FlowEnv {
             bail!("an action of {} numbers, the policy's action has {}", action.len(), self.action_dim);
         }
         let full = self.full_action(action);
+        if let Some(&g) = full.last() {
+            self.grip_command = if g > 0.0 { 1.0 } else { -1.0 };
+        }
         let mut terms = RewardTerms::default();
         let mut success = false;
         let size = self.cfg.image_size as f64;
@@ -421,7 +434,9 @@ impl FlowEnv {
             };
             // The opening only matters to the reaching term with `reach_open`.
             let opening = if self.cfg.reward_params.reach_open { self.env.robot().gripper_opening(self.env.world()) } else { 1.0 };
-            terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &info.phase, match_, opening));
+            let mut phase = info.phase;
+            phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.subgoal_seen;
+            terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
             success |= info.phase.success;
         }
         let done = self.steps >= self.cfg.episode_steps;
@@ -456,6 +471,7 @@ impl FlowEnv {
                     let tool = self.env.robot().ee_pose(self.env.world()).position;
                     o.extend((0..3).map(|i| ((tool[i] - self.centroid_3d[i]) * 10.0) as f32));
                 }
+                o.push(self.grip_command);
                 o.push(progress);
                 Obs::Vector(o)
             }

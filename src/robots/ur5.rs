@@ -21,9 +21,19 @@ pub const MAX_ROTATION: f64 = 0.15;
 pub const CONTROL_PERIOD: f64 = 0.1;
 /// IK solves per control period along the interpolated path.
 const WAYPOINTS: usize = 5;
-/// Box the commanded tool position stays in (world frame).
-const WORKSPACE_LOW: [f64; 3] = [0.15, -0.55, -0.01];
+/// Box the commanded tool position stays in (world frame). The floor keeps
+/// the fingertips (2.5 cm past the tool centre point) 5 mm above the table
+/// top, so a command can never press the fingers into the table.
+const WORKSPACE_LOW: [f64; 3] = [0.15, -0.55, 0.03];
 const WORKSPACE_HIGH: [f64; 3] = [0.95, 0.55, 0.6];
+/// Farthest the commanded tool position may lead the measured one before
+/// an action is added, metres. In free motion the servos track within a
+/// few millimetres, so this never binds there; against a contact it stops
+/// the command from winding up (each blocked action would otherwise push
+/// the target, and the force, further).
+const MAX_LEAD: f64 = 0.01;
+/// The same bound for the orientation, radians.
+const MAX_LEAD_ROTATION: f64 = 0.1;
 
 /// Tool orientation at a task's start: pointing down (tcp z = world -z)
 /// with the fingers opening along world x, so that they close across a
@@ -134,6 +144,20 @@ impl Ur5 {
     }
 }
 
+/// `command` moved toward `measured` until it leads it by at most
+/// `MAX_LEAD` (position) and `MAX_LEAD_ROTATION` (orientation).
+fn anchored(command: &Pose, measured: &Pose) -> Pose {
+    let lead = command.position - measured.position;
+    let position = if lead.norm() > MAX_LEAD { measured.position + lead * (MAX_LEAD / lead.norm()) } else { command.position };
+    let turn = command.rotation * measured.rotation.inverse();
+    let rotation = if turn.angle() > MAX_LEAD_ROTATION {
+        UnitQuaternion::from_scaled_axis(turn.scaled_axis() * (MAX_LEAD_ROTATION / turn.angle())) * measured.rotation
+    } else {
+        command.rotation
+    };
+    Pose { position, rotation }
+}
+
 impl Robot for Ur5 {
     fn kind(&self) -> RobotKind {
         RobotKind::Ur5
@@ -176,7 +200,7 @@ impl Robot for Ur5 {
     fn apply_action(&mut self, world: &mut World, action: &[f64]) -> Result<(), SimError> {
         let (lo, hi) = self.action_bounds();
         let a = clip_action(action, &lo, &hi)?;
-        let start = self.target;
+        let start = anchored(&self.target, &self.ee_pose(world));
         let mut end_p = start.position + Vector3::new(a[0], a[1], a[2]) * MAX_TRANSLATION;
         for i in 0..3 {
             end_p[i] = end_p[i].clamp(WORKSPACE_LOW[i], WORKSPACE_HIGH[i]);

@@ -215,7 +215,9 @@ impl OpeningExpert {
             handle_rest: task.handle_rest,
             stage: Stage::Stage,
             path,
-            along: o[0] * 2.0,
+            // Up to 1 cm along the bar: the pads (4.4 cm wide) then stay clear of
+            // the posts at 5 cm.
+            along: o[0],
         }
     }
 }
@@ -284,7 +286,7 @@ impl Expert for OpeningExpert {
                 }
             }
         };
-        tracing::debug!(stage = ?self.stage, ?ee, grasped, "opening expert");
+        tracing::debug!(stage = ?self.stage, ?ee, ?handle, grasped, "opening expert");
         let command = self.path.toward(ee, target, close, rot);
         robot.action_for(&command)
     }

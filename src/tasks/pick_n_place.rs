@@ -152,6 +152,14 @@ struct PickNPlaceExpert {
 
 const HOVER: f64 = 0.17;
 const CLOSE_STEPS: usize = 4;
+/// Stage tolerances (metres). They are loose enough that the expert still
+/// moves on with exploration-sized noise on its actions (`envs check
+/// --action-noise`, about 1 cm per step at 0.3): with a 4 mm alignment
+/// test it hovered above the mug until the time limit instead.
+const ALIGNED: f64 = 0.01;
+const MISALIGNED: f64 = 0.025;
+const AT_HEIGHT: f64 = 0.01;
+const OVER_PLATE: f64 = 0.025;
 
 impl PickNPlaceExpert {
     fn new(task: &PickNPlace, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Self {
@@ -201,7 +209,7 @@ impl Expert for PickNPlaceExpert {
             match self.stage {
                 Stage::Above => {
                     let t = [over_mug[0], over_mug[1], HOVER];
-                    if dist_xy(ee, t) < 0.004 && (ee[2] - HOVER).abs() < 0.03 {
+                    if dist_xy(ee, t) < ALIGNED && (ee[2] - HOVER).abs() < 0.03 {
                         self.stage = Stage::Descend;
                         continue;
                     }
@@ -209,11 +217,11 @@ impl Expert for PickNPlaceExpert {
                 }
                 Stage::Descend => {
                     let t = [over_mug[0], over_mug[1], self.grasp_z()];
-                    if dist_xy(ee, t) > 0.012 {
+                    if dist_xy(ee, t) > MISALIGNED {
                         self.stage = Stage::Above;
                         continue;
                     }
-                    if (ee[2] - t[2]).abs() < 0.006 {
+                    if (ee[2] - t[2]).abs() < AT_HEIGHT {
                         self.stage = Stage::Close(0);
                         continue;
                     }
@@ -255,7 +263,7 @@ impl Expert for PickNPlaceExpert {
                     }
                     // Steer the mug (not the tool) over the plate.
                     let t = [plate[0] + ee[0] - mug[0], plate[1] + ee[1] - mug[1], HOVER];
-                    if dist_xy(mug, plate) < 0.012 {
+                    if dist_xy(mug, plate) < OVER_PLATE {
                         self.stage = Stage::Lower;
                         continue;
                     }
@@ -268,7 +276,7 @@ impl Expert for PickNPlaceExpert {
                     }
                     let z = world.site_pos(self.plate_top)[2] + 0.01 + self.hold_height;
                     let t = [plate[0] + ee[0] - mug[0], plate[1] + ee[1] - mug[1], z];
-                    if ee[2] - z < 0.006 {
+                    if ee[2] - z < AT_HEIGHT {
                         self.stage = Stage::Release(0);
                         continue;
                     }
