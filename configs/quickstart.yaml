@@ -114,6 +114,7 @@ rl:
   demo_resets: 0.0         # share of training episodes started partway through the scripted expert's rollout (0: the paper's resets)
   demo_curriculum: uniform # uniform | frontier: demo-reset shares drawn mostly where the policy succeeds about half the time
   tool_offset: false       # obs flow: also the tool's offset from the first frame's 3-D keypoint centroid (decimetres)
+  obs_norm: seed-frames    # none | seed-frames: each observation dimension centred and scaled by its seed-frame mean and deviation, then frozen
 tracker:
   model:
     channels: 48           # stride-4 feature width

@@ -435,14 +435,15 @@ fn a_demo_reset_starts_where_the_expert_is_after_that_share_of_its_steps() {
 #[test]
 fn the_tool_offset_is_the_tool_from_the_first_frames_object_centroid() {
     // rl.tool_offset: the flow observation gains (tool - first-frame 3-D
-    // keypoint centroid) in decimetres, just before the progress input.
+    // keypoint centroid) in decimetres, just before the gripper command and
+    // the progress input.
     let plain = expert_flow_env(FlowClock::Episode);
     let mut env = expert_flow_env_with(|c| c.tool_offset = true);
     assert_eq!(env.obs_spec().0, plain.obs_spec().0 + 3);
     let offset = |obs: &Obs| {
         let Obs::Vector(v) = obs else { panic!("vector observations") };
         let n = v.len();
-        [v[n - 4], v[n - 3], v[n - 2]]
+        [v[n - 5], v[n - 4], v[n - 3]]
     };
     let first = env.reset(7, 0).unwrap();
     let Obs::Vector(v) = &first else { panic!("vector observations") };
@@ -537,4 +538,96 @@ fn bad_rl_input_gets_clear_errors() {
     std::fs::write(&bad, serde_json::to_string(&t).unwrap()).unwrap();
     let out = genflow(&["train-rl", "--config", bad.to_str().unwrap(), "--out", o.to_str().unwrap()]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("rl.demo_resets"), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// `rl.obs_norm: seed-frames` measures the seed frames' observations,
+/// saves the statistics beside the networks (also the best ones), and eval
+/// refuses networks whose statistics are gone.
+#[test]
+fn observation_statistics_come_from_the_seed_frames_and_travel_with_the_policy() {
+    let flow = flow_model().to_str().unwrap().to_string();
+    let dir = temp("obs-norm");
+    let mut c = tiny();
+    c.rl.obs_norm = genflow::rl::ObsNormKind::SeedFrames;
+    c.rl.frames = 240;
+    let cfg = write_config(&dir, &c);
+    let run = dir.join("run");
+    ok(&train_args(cfg.to_str().unwrap(), &flow, run.to_str().unwrap()));
+    let read = |p: &Path| -> genflow::rl::ObsNorm { serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
+    let norm = read(&run.join("obs_norm.json"));
+    // The first stored episodes are the seed frames (60 frames, action
+    // repeat 2: 30 agent steps, one 20-step episode and part of a second;
+    // the statistics are taken at the first episode boundary after them).
+    let mut replay = npyz::npz::NpzArchive::open(run.join("replay.npz")).unwrap();
+    let steps: Vec<i64> = replay.by_name("steps").unwrap().unwrap().into_vec().unwrap();
+    let obs_arr = replay.by_name("obs").unwrap().unwrap();
+    let dim = obs_arr.shape()[1] as usize;
+    let obs: Vec<f32> = obs_arr.into_vec().unwrap();
+    assert_eq!(norm.mean.len(), dim);
+    let seed_rows: usize = steps.iter().take(2).map(|&s| s as usize + 1).sum();
+    let mean0: f64 = (0..seed_rows).map(|r| obs[r * dim] as f64).sum::<f64>() / seed_rows as f64;
+    assert!((mean0 - norm.mean[0] as f64).abs() < 1e-4, "dimension 0: mean {mean0} over the seed episodes, saved {}", norm.mean[0]);
+    assert!(norm.std.iter().all(|&s| s.is_finite() && s > 0.0), "{:?}", norm.std);
+    if run.join("best/best.json").exists() && run.join("best/obs_norm.json").exists() {
+        assert_eq!(read(&run.join("best/obs_norm.json")), norm, "the best networks carry the same statistics");
+    }
+    ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1", "--json"]);
+    // Without the statistics, eval refuses the networks instead of feeding them raw values.
+    let mut cfg_json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    cfg_json["rl"]["select"] = "last".into();
+    std::fs::write(run.join("config.json"), serde_json::to_string_pretty(&cfg_json).unwrap()).unwrap();
+    std::fs::remove_file(run.join("obs_norm.json")).unwrap();
+    let err = genflow(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1"]);
+    let msg = String::from_utf8_lossy(&err.stderr);
+    assert!(!err.status.success() && msg.contains("obs_norm.json is missing"), "{msg}");
+}
+
+/// The flow observation carries the last gripper command (1 close, -1
+/// open, -1 after a reset), just before the progress input.
+#[test]
+fn the_flow_observation_carries_the_gripper_command() {
+    let mut env = expert_flow_env(FlowClock::Episode);
+    let grip = |obs: &Obs| {
+        let Obs::Vector(v) = obs else { panic!("vector observations") };
+        v[v.len() - 2]
+    };
+    assert_eq!(grip(&env.reset(7, 0).unwrap()), -1.0);
+    let dim = env.action_dim();
+    let mut a = vec![0.0f32; dim];
+    a[dim - 1] = 0.7;
+    assert_eq!(grip(&env.step(&a).unwrap().obs), 1.0);
+    a[dim - 1] = -0.2;
+    assert_eq!(grip(&env.step(&a).unwrap().obs), -1.0);
+    a[dim - 1] = 0.3;
+    env.step(&a).unwrap();
+    assert_eq!(grip(&env.reset(7, 0).unwrap()), -1.0, "a reset opens the command");
+}
+
+/// With `latch_subgoal` the after-sub-goal reward goes on after a release
+/// (the paper's phase); without it a released mug pays the reaching term.
+#[test]
+fn a_latched_subgoal_keeps_paying_after_the_release() {
+    // Open the gripper right after the grasp: the expert is replaced by a release.
+    let release = |latch: bool| {
+        let mut env = expert_flow_env_with(|c| c.reward_params.latch_subgoal = latch);
+        env.reset(7, 0).unwrap();
+        let mut expert = env.env.expert(ExpertNoise::NONE, 7);
+        for _ in 0..100 {
+            let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
+            env.step(&a).unwrap();
+            if env.env.phase().subgoal {
+                break;
+            }
+        }
+        assert!(env.env.phase().subgoal, "the expert takes the mug");
+        let mut open = vec![0.0f32; env.action_dim()];
+        *open.last_mut().unwrap() = -1.0;
+        let out = env.step(&open).unwrap();
+        assert!(!env.env.phase().subgoal, "opening the hand lets go");
+        out.terms
+    };
+    let latched = release(true);
+    let instant = release(false);
+    assert!(latched.subgoal > 0.0 && latched.reach == 0.0, "latched: {latched:?}");
+    assert!(instant.subgoal == 0.0 && instant.reach > 0.0, "instantaneous: {instant:?}");
 }

@@ -135,6 +135,16 @@ pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) 
     let mut agent = Agent::new(rl::agent_config(&cfg.rl, &env, cfg.seed), &dev);
     let chosen = chosen_policy(dir, &cfg.rl)?;
     agent.load(&chosen.dir)?;
+    // Networks trained past the seed frames learned on normalised observations.
+    if cfg.rl.obs_norm == rl::ObsNormKind::SeedFrames && env.obs_spec().1.is_none() && agent.obs_norm().is_none() {
+        let frame = match &chosen.best {
+            Some(b) => b.frame,
+            None => std::fs::read_to_string(dir.join("state.json")).ok().and_then(|t| serde_json::from_str::<rl::RlState>(&t).ok()).map(|s| s.frames).unwrap_or(0),
+        };
+        if frame > cfg.rl.seed_frames {
+            bail!("{}: obs_norm.json is missing: the run normalises its observations (rl.obs_norm: seed-frames) and these networks were trained on normalised ones", chosen.dir.display());
+        }
+    }
     Ok(Policy { cfg, agent, env, chosen })
 }
 

@@ -4,7 +4,7 @@
 //! the encoder trained by the critic loss only, and random-shift
 //! augmentation of pixel observations.
 
-use anyhow::Result;
+use anyhow::{bail, Result};
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleSnapshot;
@@ -16,6 +16,7 @@ use serde::Serialize;
 use std::path::Path;
 
 use super::networks::{Actor, Critic, Encoder};
+use super::obs_norm::ObsNorm;
 use super::replay::{Batch, Obs};
 use crate::nn::{load_module as load, save_module as save};
 
@@ -74,6 +75,9 @@ pub struct Agent {
     pub target: Critic,
     critic_opt: ModuleOptimizer,
     actor_opt: ModuleOptimizer,
+    /// Frozen statistics that vector observations are normalised with
+    /// before every network sees them (`rl.obs_norm`).
+    obs_norm: Option<ObsNorm>,
 }
 
 const ACTION_EPS: f64 = 1e-6;
@@ -93,14 +97,20 @@ impl Agent {
         let target = Critic::new(repr, cfg.action_dim, cfg.feature_dim, cfg.hidden_dim, &mut rng, &device).soft_update(&critic, 1.0).no_grad();
         let actor = Actor::new(repr, cfg.action_dim, cfg.feature_dim, cfg.hidden_dim, &mut rng, &device);
         let opt = || AdamConfig::new().init();
-        Self { cfg, device, qnet: QNet { encoder, critic }, actor, target, critic_opt: opt(), actor_opt: opt() }
+        Self { cfg, device, qnet: QNet { encoder, critic }, actor, target, critic_opt: opt(), actor_opt: opt(), obs_norm: None }
     }
 
     fn obs_tensor(&self, obs: &Obs, rows: usize, augment: Option<&mut ChaCha8Rng>) -> Tensor<2> {
         let values: Vec<f32> = match (obs, augment, self.cfg.pixels) {
             (Obs::Pixels(p), Some(rng), Some((c, s))) => random_shift(p, rows, c, s, self.cfg.shift_pad, rng),
             (Obs::Pixels(p), _, _) => p.iter().map(|&v| v as f32).collect(),
-            (Obs::Vector(v), _, _) => v.clone(),
+            (Obs::Vector(v), _, _) => {
+                let mut v = v.clone();
+                if let Some(n) = &self.obs_norm {
+                    n.apply(&mut v);
+                }
+                v
+            }
         };
         Tensor::from_data(TensorData::new(values, [rows, self.cfg.obs_dim]), &self.device)
     }
@@ -194,8 +204,26 @@ impl Agent {
         self.target = self.target.clone().soft_update(&self.qnet.critic, self.cfg.critic_tau).no_grad();
     }
 
-    /// Writes the networks to `dir` (SafeTensors, each atomically).
+    /// The observation statistics, once set.
+    pub fn obs_norm(&self) -> Option<&ObsNorm> {
+        self.obs_norm.as_ref()
+    }
+
+    /// Normalises every later observation with `norm` (vector observations only).
+    pub fn set_obs_norm(&mut self, norm: ObsNorm) -> Result<()> {
+        if self.cfg.pixels.is_some() || norm.dim() != self.cfg.obs_dim {
+            bail!("observation statistics of {} numbers for a policy that sees {} ({})", norm.dim(), self.cfg.obs_dim, if self.cfg.pixels.is_some() { "pixels" } else { "a vector" });
+        }
+        self.obs_norm = Some(norm);
+        Ok(())
+    }
+
+    /// Writes the networks (SafeTensors, each atomically) and the
+    /// observation statistics, where set, to `dir`.
     pub fn save(&self, dir: &Path) -> Result<()> {
+        if let Some(n) = &self.obs_norm {
+            n.save(dir)?;
+        }
         save(&self.qnet.clone().valid(), &dir.join("critic.safetensors"))?;
         save(&self.actor.clone().valid(), &dir.join("actor.safetensors"))?;
         save(&self.target.clone().valid(), &dir.join("critic_target.safetensors"))
@@ -207,6 +235,9 @@ impl Agent {
         load(&mut self.actor, &dir.join("actor.safetensors"))?;
         load(&mut self.target, &dir.join("critic_target.safetensors"))?;
         self.target = self.target.clone().no_grad();
+        if self.cfg.pixels.is_none() {
+            self.obs_norm = ObsNorm::load(dir, self.cfg.obs_dim)?;
+        }
         Ok(())
     }
 

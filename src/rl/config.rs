@@ -270,6 +270,23 @@ pub struct RlConfig {
     /// difference for the MLP).
     #[serde(default)]
     pub tool_offset: bool,
+    /// Normalisation of vector observations (`ObsNorm`): `seed-frames`
+    /// measures each dimension's mean and deviation on the seed frames and
+    /// freezes them; `none` feeds raw metres and radians. Pixels are scaled
+    /// by the encoder either way.
+    #[serde(default)]
+    pub obs_norm: ObsNormKind,
+}
+
+/// How vector observations are normalised (`rl.obs_norm`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObsNormKind {
+    /// Raw values (what runs made before the option had).
+    #[default]
+    None,
+    /// Statistics of the seed frames' observations, then frozen.
+    SeedFrames,
 }
 
 fn one() -> f64 {

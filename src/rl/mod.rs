@@ -9,15 +9,17 @@ mod curriculum;
 mod flow_env;
 mod networks;
 mod noise;
+mod obs_norm;
 mod replay;
 mod reward;
 mod train;
 
 pub use agent::{random_shift, Agent, AgentConfig, UpdateMetrics};
 pub use curriculum::DemoCurriculum;
-pub use config::{ActionSpace, FlowClock, FlowSource, NoiseConfig, ObsKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
+pub use config::{ActionSpace, FlowClock, FlowSource, NoiseConfig, ObsKind, ObsNormKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
 pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};
 pub use noise::{perturb, PAPER_SETTINGS};
+pub use obs_norm::ObsNorm;
 pub use replay::{Batch, Episode, Obs, Replay};
 pub use reward::{r_delta, reward, DeltaFlow, RewardTerms};
 pub use train::{agent_config, evaluate, make_env, train, train_seed, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EvalStarts, EVAL_SEED_BASE, SELECT_SEED_BASE};

@@ -130,6 +130,12 @@ impl Replay {
         }
     }
 
+    /// Every stored vector observation, oldest first (none for pixels).
+    pub fn vector_obs(&self) -> impl Iterator<Item = &[f32]> + '_ {
+        let d = self.obs_dim.max(1);
+        self.episodes.iter().flat_map(move |e| e.obs_f32.chunks(d))
+    }
+
     /// `size` transitions drawn uniformly, with n-step returns.
     pub fn sample(&self, size: usize, nstep: usize, gamma: f64, rng: &mut ChaCha8Rng) -> Batch {
         assert!(self.transitions > 0, "sampling an empty replay buffer");

@@ -16,7 +16,8 @@ use std::rc::Rc;
 use std::time::Instant;
 
 use super::agent::{Agent, AgentConfig};
-use super::config::RlConfig;
+use super::config::{ObsNormKind, RlConfig};
+use super::obs_norm::ObsNorm;
 use super::curriculum::draw_share;
 use super::flow_env::FlowEnv;
 use super::replay::{Episode, Replay};
@@ -270,6 +271,12 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
     let mut last_loss = None;
     let mut best = BestPolicy::read(dir)?.filter(|b| b.frame <= state.frames);
     while state.frames < cfg.frames {
+        // The seed frames are over: measure and freeze the observation
+        // statistics before the first update (at an episode boundary, so
+        // that every stored episode of the seed frames is in the measure).
+        if cfg.obs_norm == ObsNormKind::SeedFrames && pixels.is_none() && agent.obs_norm().is_none() && state.agent_steps >= seed_steps && !replay.is_empty() {
+            agent.set_obs_norm(ObsNorm::fit(replay.vector_obs(), obs_dim)?)?;
+        }
         let e = state.episodes;
         let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(e as u64));
         let start = train_seed(cfg, seed, e);
@@ -297,7 +304,8 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
             obs = out.obs;
             state.agent_steps += 1;
             state.frames += out.env_steps;
-            if step >= seed_steps && step % cfg.update_every == 0 && replay.len() >= cfg.batch {
+            let normalised = cfg.obs_norm == ObsNormKind::None || pixels.is_some() || agent.obs_norm().is_some();
+            if step >= seed_steps && step % cfg.update_every == 0 && replay.len() >= cfg.batch && normalised {
                 let batch = replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng);
                 let m = agent.update(&batch, cfg.stddev(step), &mut rng);
                 if !m.critic_loss.is_finite() || !m.actor_loss.is_finite() {
