@@ -25,8 +25,8 @@ pub struct StepInfo {
 /// what it rests on, or thrown faster than the robot can move it.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Mishap {
-    /// An object geom penetrates another geom by more than `SUNK_DEPTH`
-    /// (through the table, or crushed into the robot).
+    /// An object geom penetrates a geom of the scene (not of the robot) by
+    /// more than `SUNK_DEPTH`: pushed into the table, a wall or another object.
     pub sunk: bool,
     /// An object body moved faster than `LAUNCH_SPEED` over the step.
     pub launched: bool,
@@ -154,10 +154,16 @@ impl Env {
             .fold(0.0, f64::max);
         let launched = speed > LAUNCH_SPEED;
         let objects = self.task.object_bodies();
-        let is_object = |g: i32| g >= 0 && objects.contains(&self.world.geom_body(g as usize));
+        let robot = self.robot.bodies();
+        let body = |g: i32| (g >= 0).then(|| self.world.geom_body(g as usize));
+        let is_object = |g: i32| body(g).is_some_and(|b| objects.contains(&b));
+        // Only against the scene: a light object pressed into the robot's own
+        // hand (the sphere's weld grasp presses on it) is not a sunk object.
+        let is_robot = |g: i32| body(g).is_some_and(|b| robot.contains(&b));
         let mut sunk = false;
         for c in self.world.contacts() {
-            if (is_object(c.geom[0]) || is_object(c.geom[1])) && c.dist < -SUNK_DEPTH {
+            let (a, b) = (c.geom[0], c.geom[1]);
+            if ((is_object(a) && !is_robot(b)) || (is_object(b) && !is_robot(a))) && c.dist < -SUNK_DEPTH {
                 sunk = true;
                 tracing::debug!(geom1 = c.geom[0], geom2 = c.geom[1], depth = -c.dist, step = self.steps, "object pressed into a surface");
             }

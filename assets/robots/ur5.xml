@@ -23,9 +23,10 @@
 
   Gripper: actuator ur5_gripper_act, a rate command: act in [0, 1] (0 = fully open, 10 cm
   between pads; 1 = closed) integrates ctrl in [-4, 4] per second, so a full close takes
-  0.25 s. It servos the pad gap (tendon ur5_gripper_gap, m) toward 0.10 - 0.12 * act
-  (2 cm past closed, so that thin handles are squeezed too) at 400 N/m, capped at 20 N:
-  ~20 N on the 6.6 cm mug, ~15 N on the drawer's 1.8 cm bar.
+  0.25 s. It servos the pad gap (tendon ur5_gripper_gap, m) toward 0.10 - 0.11 * act
+  (1 cm past closed, so that thin handles are squeezed too) at 400 N/m, capped at 20 N:
+  ~20 N on the 6.6 cm mug, ~11 N on the drawer's 1.8 cm bar (2 cm past closed kept the
+  pivoting expert's closed fingers from pushing the peg up in 6% of its episodes).
   Pads are 4.4 cm wide (tcp x) and 4 cm tall. With 2.4 cm pads a close that caught the
   mug on a pad's edge squeezed it out sideways like a bar of soap (a mug thrown across
   the table in three steps); at 6 cm the pads caught the drawer handle's posts.
@@ -175,10 +176,10 @@
     <!-- The gripper's command is a rate: act (0 = open, 1 = closed) integrates ctrl in
          [-4, 4] per second, so open-to-closed takes 0.25 s, as a real parallel gripper's
          stroke does, instead of a jump of the target within one physics step.
-         force = 400 * (0.10 - 0.12 * act - gap) - 10 * d(gap)/dt, at most 20 N: an off-axis
+         force = 400 * (0.10 - 0.11 * act - gap) - 10 * d(gap)/dt, at most 20 N: an off-axis
          close pushes the mug toward the centre instead of launching it. -->
     <general name="ur5_gripper_act" tendon="ur5_gripper_gap" ctrlrange="-4 4"
              dyntype="integrator" actlimited="true" actrange="0 1"
-             gainprm="-48" biastype="affine" biasprm="40 -400 -10" forcerange="-20 20"/>
+             gainprm="-44" biastype="affine" biasprm="40 -400 -10" forcerange="-20 20"/>
   </actuator>
 </mujoco>

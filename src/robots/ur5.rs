@@ -22,9 +22,9 @@ pub const CONTROL_PERIOD: f64 = 0.1;
 /// IK solves per control period along the interpolated path.
 const WAYPOINTS: usize = 5;
 /// Box the commanded tool position stays in (world frame). The floor keeps
-/// the fingertips (2.5 cm past the tool centre point) 5 mm above the table
+/// the fingertips (2.5 cm past the tool centre point) 2 mm above the table
 /// top, so a command can never press the fingers into the table.
-const WORKSPACE_LOW: [f64; 3] = [0.15, -0.55, 0.03];
+const WORKSPACE_LOW: [f64; 3] = [0.15, -0.55, 0.027];
 const WORKSPACE_HIGH: [f64; 3] = [0.95, 0.55, 0.6];
 /// Farthest the commanded tool position may lead the measured one before
 /// an action is added, metres. In free motion the servos track within a
