@@ -115,6 +115,7 @@ rl:
   demo_curriculum: uniform # uniform | frontier: demo-reset shares drawn mostly where the policy succeeds about half the time
   tool_offset: false       # obs flow: also the tool's offset from the first frame's 3-D keypoint centroid (decimetres)
   obs_norm: seed-frames    # none | seed-frames: each observation dimension centred and scaled by its seed-frame mean and deviation, then frozen
+  overlap: true            # each update runs beside the environment step it follows (two cores; the same results as false)
 tracker:
   model:
     channels: 48           # stride-4 feature width

@@ -7,6 +7,9 @@ use std::process::{Command, Output};
 use std::rc::Rc;
 use std::sync::OnceLock;
 
+mod common;
+use common::tensors;
+
 use genflow::config::Config;
 use genflow::diffusion::FlowGenerator;
 use genflow::nn::{device, ComputeDevice};
@@ -630,4 +633,33 @@ fn a_latched_subgoal_keeps_paying_after_the_release() {
     let instant = release(false);
     assert!(latched.subgoal > 0.0 && latched.reach == 0.0, "latched: {latched:?}");
     assert!(instant.subgoal == 0.0 && instant.reach > 0.0, "instantaneous: {instant:?}");
+}
+
+/// `rl.overlap` runs each update beside the environment step; it gives
+/// the same episodes and the same networks as running them in turn.
+#[test]
+fn overlapped_updates_give_the_same_run_as_serial_ones() {
+    let flow = flow_model().to_str().unwrap().to_string();
+    let dir = temp("overlap");
+    let mut c = tiny();
+    c.rl.frames = 300;
+    let runs: Vec<PathBuf> = [true, false]
+        .into_iter()
+        .map(|overlap| {
+            c.rl.overlap = overlap;
+            let sub = dir.join(format!("overlap-{overlap}"));
+            std::fs::create_dir_all(&sub).unwrap();
+            let cfg = write_config(&sub, &c);
+            let run = sub.join("run");
+            ok(&train_args(cfg.to_str().unwrap(), &flow, run.to_str().unwrap()));
+            run
+        })
+        .collect();
+    assert_eq!(rows_without_speed(&runs[0].join("train.csv")), rows_without_speed(&runs[1].join("train.csv")));
+    for f in ["actor.safetensors", "critic.safetensors", "critic_target.safetensors"] {
+        assert!(tensors(&runs[0].join(f)) == tensors(&runs[1].join(f)), "{f} differs");
+    }
+    let csv = std::fs::read_to_string(runs[0].join("train.csv")).unwrap();
+    let loss = csv.lines().next().unwrap().split(',').position(|h| h == "critic_loss").unwrap();
+    assert!(csv.lines().skip(1).any(|l| !l.split(',').nth(loss).unwrap().is_empty()), "the runs updated their networks");
 }

@@ -7,6 +7,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::tensors;
+
 fn genflow(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().unwrap()
 }
@@ -62,24 +65,6 @@ fn tiny_config(dir: &Path, steps: usize, name: &str) -> PathBuf {
 }
 
 /// A SafeTensors file's tensors by name (the header's key order is not fixed).
-fn tensors(path: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
-    let bytes = std::fs::read(path).unwrap();
-    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
-    let data = &bytes[8 + n..];
-    header
-        .as_object()
-        .unwrap()
-        .iter()
-        .filter(|(k, _)| k.as_str() != "__metadata__")
-        .map(|(k, v)| {
-            let o = v["data_offsets"].as_array().unwrap();
-            let (a, b) = (o[0].as_u64().unwrap() as usize, o[1].as_u64().unwrap() as usize);
-            (k.clone(), data[a..b].to_vec())
-        })
-        .collect()
-}
-
 fn wait_for_step(state: &Path, at_least: u64, child: &mut std::process::Child) {
     let t0 = Instant::now();
     loop {

@@ -34,9 +34,10 @@
   the mug left a 1 cm band of tool positions along the closing axis that took the mug.
   At 10 cm the band is 3.5 cm wide. 12 cm gives 5 cm, but the finger links then touch the
   drawer front in `opening` (its expert fell to 75%).
-  Arm servos are force-limited (40 N m on the big joints, 10 N m on the wrists; the
-  experts' success is unchanged with them), so a finger pressed on the mug's rim cannot
-  push the mug through the table. Measurements: docs/design/ur5-arm.md.
+  Arm servos are force-limited (40 N m on the big joints, 28 N m on the wrists, the real
+  UR5's wrist rating; 10 N m failed the pouring expert's tilt in 8% of its episodes), so
+  a finger pressed on the mug's rim cannot push the mug through the table.
+  Measurements: docs/design/ur5-arm.md.
 -->
 <mujoco model="ur5">
   <compiler angle="radian"/>
@@ -170,9 +171,9 @@
     <position name="ur5_shoulder_pan_act" class="ur5" joint="ur5_shoulder_pan" kp="6000" kv="160" forcerange="-40 40"/>
     <position name="ur5_shoulder_lift_act" class="ur5" joint="ur5_shoulder_lift" kp="10000" kv="300" forcerange="-40 40"/>
     <position name="ur5_elbow_act" class="ur5" joint="ur5_elbow" kp="5000" kv="150" ctrlrange="-3.1415927 3.1415927" forcerange="-40 40"/>
-    <position name="ur5_wrist_1_act" class="ur5" joint="ur5_wrist_1" kp="1000" kv="25" forcerange="-10 10"/>
-    <position name="ur5_wrist_2_act" class="ur5" joint="ur5_wrist_2" kp="800" kv="20" forcerange="-10 10"/>
-    <position name="ur5_wrist_3_act" class="ur5" joint="ur5_wrist_3" kp="600" kv="17" forcerange="-10 10"/>
+    <position name="ur5_wrist_1_act" class="ur5" joint="ur5_wrist_1" kp="1000" kv="25" forcerange="-28 28"/>
+    <position name="ur5_wrist_2_act" class="ur5" joint="ur5_wrist_2" kp="800" kv="20" forcerange="-28 28"/>
+    <position name="ur5_wrist_3_act" class="ur5" joint="ur5_wrist_3" kp="600" kv="17" forcerange="-28 28"/>
     <!-- The gripper's command is a rate: act (0 = open, 1 = closed) integrates ctrl in
          [-4, 4] per second, so open-to-closed takes 0.25 s, as a real parallel gripper's
          stroke does, instead of a jump of the target within one physics step.

@@ -425,3 +425,13 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod send_check {
+    #[test]
+    fn the_agent_can_update_on_another_thread() {
+        fn send<T: Send>() {}
+        send::<super::Agent>();
+        send::<super::Batch>();
+    }
+}

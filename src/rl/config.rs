@@ -276,6 +276,10 @@ pub struct RlConfig {
     /// by the encoder either way.
     #[serde(default)]
     pub obs_norm: ObsNormKind,
+    /// Run each update beside the environment step it follows (two cores);
+    /// the results are the same as with `false`, which runs them in turn.
+    #[serde(default = "yes")]
+    pub overlap: bool,
 }
 
 /// How vector observations are normalised (`rl.obs_norm`).

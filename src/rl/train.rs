@@ -229,7 +229,9 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
     if state_path.exists() {
         let old: RunConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path).with_context(|| format!("cannot read {}", cfg_path.display()))?)
             .with_context(|| format!("{}: not a train-rl config", cfg_path.display()))?;
-        if old != run_cfg {
+        // `overlap` changes where an update runs, not what it computes.
+        let same = |c: &RunConfig| RunConfig { seed: c.seed, rl: RlConfig { overlap: true, ..c.rl.clone() } };
+        if same(&old) != same(&run_cfg) {
             bail!("{} holds a run with another config; use a new --out folder (or delete it)", dir.display());
         }
         state = serde_json::from_str(&std::fs::read_to_string(&state_path)?).with_context(|| format!("{}: not a train-rl state", state_path.display()))?;
@@ -297,17 +299,34 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
         loop {
             let step = state.agent_steps;
             let action = if step < seed_steps.max(cfg.exploration_steps) { agent.random_action(&mut rng) } else { agent.act(&obs, cfg.stddev(step), &mut rng) };
-            let out = env.step(&action)?;
+            let normalised = cfg.obs_norm == ObsNormKind::None || pixels.is_some() || agent.obs_norm().is_some();
+            // This step's update learns from the replay, which holds finished
+            // episodes only, so it does not depend on this step's transition:
+            // it runs beside the environment step, on the other core, and the
+            // result is the same as one after the other (the environment draws
+            // no numbers from `rng`). `rl.overlap: false` runs them in turn.
+            let batch = (step >= seed_steps && step % cfg.update_every == 0 && replay.len() >= cfg.batch && normalised)
+                .then(|| replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng));
+            let std = cfg.stddev(step);
+            let (out, metrics) = if cfg.overlap {
+                std::thread::scope(|scope| {
+                    let update = batch.as_ref().map(|b| scope.spawn(|| agent.update(b, std, &mut rng)));
+                    let out = env.step(&action);
+                    let metrics = update.map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+                    (out, metrics)
+                })
+            } else {
+                let out = env.step(&action);
+                (out, batch.as_ref().map(|b| agent.update(b, std, &mut rng)))
+            };
+            let out = out?;
             episode.push(&action, out.terms.total as f32, &out.obs);
             terms.add(&out.terms);
             success |= out.success;
             obs = out.obs;
             state.agent_steps += 1;
             state.frames += out.env_steps;
-            let normalised = cfg.obs_norm == ObsNormKind::None || pixels.is_some() || agent.obs_norm().is_some();
-            if step >= seed_steps && step % cfg.update_every == 0 && replay.len() >= cfg.batch && normalised {
-                let batch = replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng);
-                let m = agent.update(&batch, cfg.stddev(step), &mut rng);
+            if let Some(m) = metrics {
                 if !m.critic_loss.is_finite() || !m.actor_loss.is_finite() {
                     bail!("train-rl: the loss became NaN at frame {} (critic {}, actor {}); the last good checkpoint in {} is kept", state.frames, m.critic_loss, m.actor_loss, dir.display());
                 }
