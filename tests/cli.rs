@@ -171,3 +171,70 @@ fn bench_sim_prints_throughputs() {
         assert!(v[key].as_f64().unwrap() > 0.0, "{key} in {out}");
     }
 }
+
+/// Bad action files for `envs rollout` are refused by name, with nothing
+/// written: a column-major array (it would be read scrambled), a NaN, and
+/// a truncated file.
+#[test]
+fn rollout_refuses_fortran_order_nan_and_truncated_actions() {
+    let dir = scratch("bad-actions");
+    let dump = dir.join("states.npz");
+    let run = |actions: &Path| fails(&["envs", "rollout", "--robot", "sphere", "--seed", "1", "--actions", p(actions), "--dump", p(&dump)]);
+    // A hand-written header: 3 x 4 float64 values in Fortran order.
+    let fortran = dir.join("fortran.npy");
+    let header = "{'descr': '<f8', 'fortran_order': True, 'shape': (3, 4), }";
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    let pad = (64 - (10 + header.len() + 1) % 64) % 64;
+    let text = format!("{header}{}\n", " ".repeat(pad));
+    bytes.extend((text.len() as u16).to_le_bytes());
+    bytes.extend(text.as_bytes());
+    for i in 0..12 {
+        bytes.extend((i as f64 / 12.0).to_le_bytes());
+    }
+    std::fs::write(&fortran, &bytes).unwrap();
+    let err = run(&fortran);
+    assert!(err.contains("fortran.npy") && err.contains("Fortran-order"), "{err}");
+    let nan = dir.join("nan.npy");
+    write_npy_f64(&nan, &[2, 4], &[0.0, 0.0, 0.0, 1.0, 0.1, f64::NAN, 0.0, 1.0]).unwrap();
+    let err = run(&nan);
+    assert!(err.contains("nan.npy") && err.contains("row 1") && err.contains("finite"), "{err}");
+    let cut = dir.join("cut.npy");
+    let full = std::fs::read(&nan).unwrap();
+    std::fs::write(&cut, &full[..full.len() - 20]).unwrap();
+    let err = run(&cut);
+    assert!(err.contains("cut.npy") && err.contains("truncated"), "{err}");
+    assert!(!dump.exists(), "nothing is written on bad input");
+}
+
+/// `envs check` refuses zero episodes and bad noise, and reports its noise
+/// and mishap counts.
+#[test]
+fn envs_check_with_action_noise_reports_mishaps() {
+    let err = fails(&["envs", "check", "--robot", "sphere", "--episodes", "0"]);
+    assert!(err.contains("--episodes") && err.contains("at least 1"), "{err}");
+    let err = fails(&["envs", "check", "--robot", "sphere", "--episodes", "1", "--action-noise=-1"]);
+    assert!(err.contains("--action-noise"), "{err}");
+    let out = ok(&["envs", "check", "--task", "pick-n-place", "--robot", "ur5", "--episodes", "2", "--seed", "3", "--action-noise", "0.2", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["action_noise"], 0.2);
+    assert_eq!(v["noise_dims"], "position");
+    assert_eq!(v["sunk_episodes"], 0, "{out}");
+    assert_eq!(v["launched_episodes"], 0, "{out}");
+    assert!(v["success_rate"].as_f64().unwrap() > 0.0, "the expert still succeeds under noise 0.2: {out}");
+}
+
+/// `rl.keypoints` in a config is held to what the --keypoints flag allows.
+#[test]
+fn config_keypoints_outside_the_ablation_are_refused() {
+    let dir = scratch("keypoints");
+    for k in ["7", "100000"] {
+        let cfg = dir.join(format!("k{k}.yaml"));
+        let quickstart = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/quickstart.yaml")).unwrap();
+        assert!(quickstart.contains("\n  keypoints: 128"));
+        std::fs::write(&cfg, quickstart.replace("\n  keypoints: 128", &format!("\n  keypoints: {k}"))).unwrap();
+        let out = dir.join(format!("run{k}"));
+        let err = fails(&["train-rl", "--config", p(&cfg), "--reward", "sparse", "--obs", "state", "--out", p(&out)]);
+        assert!(err.contains("rl.keypoints") && err.contains("32, 64 or 128"), "{err}");
+        assert!(!out.exists(), "nothing written for a refused config");
+    }
+}

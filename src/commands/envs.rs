@@ -161,6 +161,9 @@ pub enum Start<'a> {
 pub fn rollout(task: &str, robot: RobotKind, start: Start, actions: &Path, dump: &Path, json: bool) -> Result<()> {
     let mut env = Env::new(task, robot)?;
     let (values, shape) = read_npy_f64(actions)?;
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        bail!("{}: action value {} (row {}) is {}; expected finite numbers", actions.display(), i, i / shape.get(1).copied().unwrap_or(1).max(1), values[i]);
+    }
     let dim = env.robot().action_dim();
     if shape.len() != 2 || shape[1] != dim {
         bail!("{}: expected actions of shape [T, {dim}] for {robot}, got {shape:?}", actions.display());

@@ -325,6 +325,46 @@ pub fn bench_rl(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDev
         }
         rows.push(BenchRow { what: format!("env steps with tracking and reward ({} on {})", cfg.task, cfg.robot), per_s: steps as f64 / t0.elapsed().as_secs_f64(), unit: "env steps/s" });
         show(rows.last(), json);
+        // Whole agent steps as train-rl takes them: act, then the environment
+        // step and one update, in turn or side by side (`rl.overlap`).
+        for overlap in [false, true] {
+            let mut agent = Agent::new(rl::agent_config(cfg, &env, 0), &dev);
+            let (obs_dim, px) = env.obs_spec();
+            let mut replay = rl::Replay::new(obs_dim, px.is_some(), env.action_dim(), 10_000);
+            let mut obs = env.reset(0, 0)?;
+            let mut e = rl::Episode::new(&obs);
+            for _ in 0..cfg.batch.max(50) {
+                let out = env.step(&a)?;
+                e.push(&a, 0.0, &out.obs);
+                if out.done {
+                    env.reset(0, 0)?;
+                }
+            }
+            replay.add(e);
+            let t0 = Instant::now();
+            let mut frames = 0;
+            while t0.elapsed().as_secs_f64() < seconds || frames == 0 {
+                let action = agent.act(&obs, 0.2, &mut rng);
+                let batch = replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng);
+                let out = if overlap {
+                    std::thread::scope(|scope| {
+                        let update = scope.spawn(|| agent.update(&batch, 0.2, &mut rng));
+                        let out = env.step(&action);
+                        update.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+                        out
+                    })?
+                } else {
+                    let out = env.step(&action)?;
+                    agent.update(&batch, 0.2, &mut rng);
+                    out
+                };
+                frames += out.env_steps;
+                obs = if out.done { env.reset(0, 0)? } else { out.obs };
+            }
+            let how = if overlap { "side by side" } else { "in turn" };
+            rows.push(BenchRow { what: format!("agent steps: act, env step and update {how} (hidden {})", cfg.hidden_dim), per_s: frames as f64 / t0.elapsed().as_secs_f64(), unit: "frames/s" });
+            show(rows.last(), json);
+        }
     } else {
         eprintln!("env steps with the reward: skipped (give --flow-checkpoint or set rl.flow_checkpoint)");
     }

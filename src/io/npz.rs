@@ -140,17 +140,27 @@ impl NpzReader {
     }
 }
 
+/// A read error of an array's data, with the file named (npyz's own says
+/// only "failed to fill whole buffer" when the data is cut short).
+fn truncated(what: &str, e: std::io::Error) -> anyhow::Error {
+    anyhow::anyhow!("{what}: cannot read the array's data ({e}); is the file truncated?")
+}
+
 fn npy_to_f64<R: std::io::Read>(npy: npyz::NpyFile<R>, what: &str) -> Result<(Vec<f64>, Vec<usize>)> {
     let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
+    // Column-major data read as row-major would be silently scrambled.
+    if npy.header().order() == npyz::Order::Fortran && shape.iter().filter(|&&d| d > 1).count() > 1 {
+        bail!("{what}: a Fortran-order (column-major) array; expected C order (numpy: np.ascontiguousarray(a) before np.save)");
+    }
     let dtype = npy.dtype();
     let npyz::DType::Plain(ts) = &dtype else { bail!("{what}: structured arrays are not supported") };
     let values: Vec<f64> = match (ts.type_char(), ts.size_field()) {
-        (npyz::TypeChar::Float, 8) => npy.into_vec::<f64>()?,
-        (npyz::TypeChar::Float, 4) => npy.into_vec::<f32>()?.into_iter().map(f64::from).collect(),
-        (npyz::TypeChar::Int, 8) => npy.into_vec::<i64>()?.into_iter().map(|v| v as f64).collect(),
-        (npyz::TypeChar::Int, 4) => npy.into_vec::<i32>()?.into_iter().map(f64::from).collect(),
-        (npyz::TypeChar::Uint, 1) => npy.into_vec::<u8>()?.into_iter().map(f64::from).collect(),
-        (npyz::TypeChar::Bool, 1) => npy.into_vec::<bool>()?.into_iter().map(|b| b as u8 as f64).collect(),
+        (npyz::TypeChar::Float, 8) => npy.into_vec::<f64>().map_err(|e| truncated(what, e))?,
+        (npyz::TypeChar::Float, 4) => npy.into_vec::<f32>().map_err(|e| truncated(what, e))?.into_iter().map(f64::from).collect(),
+        (npyz::TypeChar::Int, 8) => npy.into_vec::<i64>().map_err(|e| truncated(what, e))?.into_iter().map(|v| v as f64).collect(),
+        (npyz::TypeChar::Int, 4) => npy.into_vec::<i32>().map_err(|e| truncated(what, e))?.into_iter().map(f64::from).collect(),
+        (npyz::TypeChar::Uint, 1) => npy.into_vec::<u8>().map_err(|e| truncated(what, e))?.into_iter().map(f64::from).collect(),
+        (npyz::TypeChar::Bool, 1) => npy.into_vec::<bool>().map_err(|e| truncated(what, e))?.into_iter().map(|b| b as u8 as f64).collect(),
         _ => bail!("{what}: unsupported dtype {}", dtype.descr()),
     };
     let n: usize = shape.iter().product();

@@ -320,6 +320,9 @@ impl RlConfig {
                 bail!("{key}: expected at least 1, got 0");
             }
         }
+        if ![32, 64, 128].contains(&self.keypoints) {
+            bail!("rl.keypoints: expected 32, 64 or 128 (the paper's keypoint ablation), got {}", self.keypoints);
+        }
         if crate::tasks::find(&self.task).is_none() {
             bail!("rl.task: unknown task '{}'", self.task);
         }
