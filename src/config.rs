@@ -109,6 +109,7 @@ impl Config {
             ("collect.grid_h", c.grid_h),
             ("collect.grid_w", c.grid_w),
             ("collect.filters.points", c.filters.points),
+            ("collect.workers", c.workers),
         ];
         for (key, v) in positive {
             if v == 0 {

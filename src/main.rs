@@ -471,6 +471,9 @@ fn run(cli: Cli) -> Result<()> {
                 c.size = s;
             }
             if let Some(w) = workers {
+                if w == 0 {
+                    anyhow::bail!("--workers: expected at least 1 worker, got 0");
+                }
                 c.workers = w;
             }
             if let Some(k) = keep {

@@ -238,3 +238,18 @@ fn config_keypoints_outside_the_ablation_are_refused() {
         assert!(!out.exists(), "nothing written for a refused config");
     }
 }
+
+/// `render --size 0` and `collect --workers 0` are refused by flag, with
+/// nothing written.
+#[test]
+fn zero_sizes_and_zero_workers_are_refused() {
+    let dir = scratch("zeros");
+    let gif = dir.join("ep.gif");
+    let err = fails(&["render", "--robot", "sphere", "--seed", "1", "--size", "0", "--out", p(&gif)]);
+    assert!(err.contains("--size") && err.contains("16..=640"), "{err}");
+    assert!(!gif.exists());
+    let data = dir.join("data");
+    let err = fails(&["collect", "--episodes-per-task", "1", "--workers", "0", "--out", p(&data)]);
+    assert!(err.contains("--workers") && err.contains("at least 1"), "{err}");
+    assert!(!data.exists(), "nothing written for a refused collect");
+}

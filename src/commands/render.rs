@@ -21,6 +21,9 @@ struct RenderSummary {
 }
 
 pub fn render(task: &str, robot: RobotKind, seed: u64, size: usize, noise: ExpertNoise, out: &Path, json: bool) -> Result<()> {
+    if !(16..=640).contains(&size) {
+        anyhow::bail!("--size: expected 16..=640 pixels, got {size}");
+    }
     let mut env = Env::new(task, robot)?;
     let mut renderer = env.renderer(size)?;
     env.reset(seed)?;
