@@ -46,7 +46,7 @@ impl RlOverrides {
             cfg.frames = f;
         }
         if let Some(k) = self.keypoints {
-            if ![32, 64, 128].contains(&k) {
+            if !rl::KEYPOINT_CHOICES.contains(&k) {
                 bail!("--keypoints: expected 32, 64 or 128, got {k}");
             }
             cfg.keypoints = k;
@@ -346,18 +346,7 @@ pub fn bench_rl(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDev
             while t0.elapsed().as_secs_f64() < seconds || frames == 0 {
                 let action = agent.act(&obs, 0.2, &mut rng);
                 let batch = replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng);
-                let out = if overlap {
-                    std::thread::scope(|scope| {
-                        let update = scope.spawn(|| agent.update(&batch, 0.2, &mut rng));
-                        let out = env.step(&action);
-                        update.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
-                        out
-                    })?
-                } else {
-                    let out = env.step(&action)?;
-                    agent.update(&batch, 0.2, &mut rng);
-                    out
-                };
+                let out = rl::step_and_update(&mut env, &action, &mut agent, Some(&batch), 0.2, &mut rng, overlap).0?;
                 frames += out.env_steps;
                 obs = if out.done { env.reset(0, 0)? } else { out.obs };
             }

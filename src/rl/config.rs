@@ -70,6 +70,9 @@ impl ObsKind {
     }
 }
 
+/// The keypoint counts the policy may track (the paper's keypoint ablation).
+pub const KEYPOINT_CHOICES: [usize; 3] = [32, 64, 128];
+
 /// Which action dimensions the policy drives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -320,7 +323,7 @@ impl RlConfig {
                 bail!("{key}: expected at least 1, got 0");
             }
         }
-        if ![32, 64, 128].contains(&self.keypoints) {
+        if !KEYPOINT_CHOICES.contains(&self.keypoints) {
             bail!("rl.keypoints: expected 32, 64 or 128 (the paper's keypoint ablation), got {}", self.keypoints);
         }
         if crate::tasks::find(&self.task).is_none() {

@@ -275,15 +275,20 @@ impl FlowEnv {
         let mut expert = self.env.expert(ExpertNoise::NONE, seed);
         for _ in 0..steps {
             let action = self.env.expert_action(expert.as_mut());
-            if let Some(&g) = action.last() {
-                self.grip_command = if g > 0.0 { 1.0 } else { -1.0 };
-            }
+            self.note_grip(&action);
             let info = self.env.step(&action)?;
             self.steps += 1;
             self.tick(info.phase.subgoal);
             self.now = self.tracked(Some(&self.now));
         }
         Ok((self.observe()?, steps))
+    }
+
+    /// Keeps the gripper command of a robot action (its last number).
+    fn note_grip(&mut self, action: &[f64]) {
+        if let Some(&g) = action.last() {
+            self.grip_command = if g > 0.0 { 1.0 } else { -1.0 };
+        }
     }
 
     /// Moves the flow's clock on by one environment step (see `FlowClock`).
@@ -407,9 +412,7 @@ impl FlowEnv {
             bail!("an action of {} numbers, the policy's action has {}", action.len(), self.action_dim);
         }
         let full = self.full_action(action);
-        if let Some(&g) = full.last() {
-            self.grip_command = if g > 0.0 { 1.0 } else { -1.0 };
-        }
+        self.note_grip(&full);
         let mut terms = RewardTerms::default();
         let mut success = false;
         let size = self.cfg.image_size as f64;

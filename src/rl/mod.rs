@@ -16,10 +16,10 @@ mod train;
 
 pub use agent::{random_shift, Agent, AgentConfig, UpdateMetrics};
 pub use curriculum::DemoCurriculum;
-pub use config::{ActionSpace, FlowClock, FlowSource, NoiseConfig, ObsKind, ObsNormKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
+pub use config::{ActionSpace, KEYPOINT_CHOICES, FlowClock, FlowSource, NoiseConfig, ObsKind, ObsNormKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
 pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};
 pub use noise::{perturb, PAPER_SETTINGS};
 pub use obs_norm::ObsNorm;
 pub use replay::{Batch, Episode, Obs, Replay};
 pub use reward::{r_delta, reward, DeltaFlow, RewardTerms};
-pub use train::{agent_config, evaluate, make_env, train, train_seed, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EvalStarts, EVAL_SEED_BASE, SELECT_SEED_BASE};
+pub use train::{agent_config, evaluate, make_env, step_and_update, train, train_seed, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EvalStarts, EVAL_SEED_BASE, SELECT_SEED_BASE};

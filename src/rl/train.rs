@@ -15,12 +15,12 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::Instant;
 
-use super::agent::{Agent, AgentConfig};
+use super::agent::{Agent, AgentConfig, UpdateMetrics};
 use super::config::{ObsNormKind, RlConfig};
 use super::obs_norm::ObsNorm;
 use super::curriculum::draw_share;
-use super::flow_env::FlowEnv;
-use super::replay::{Episode, Replay};
+use super::flow_env::{FlowEnv, StepOut};
+use super::replay::{Batch, Episode, Replay};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
 use crate::io::{line_plot_png, line_plot_png_fixed, read_csv, write_atomic, write_csv};
@@ -307,18 +307,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
             // no numbers from `rng`). `rl.overlap: false` runs them in turn.
             let batch = (step >= seed_steps && step % cfg.update_every == 0 && replay.len() >= cfg.batch && normalised)
                 .then(|| replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng));
-            let std = cfg.stddev(step);
-            let (out, metrics) = if cfg.overlap {
-                std::thread::scope(|scope| {
-                    let update = batch.as_ref().map(|b| scope.spawn(|| agent.update(b, std, &mut rng)));
-                    let out = env.step(&action);
-                    let metrics = update.map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
-                    (out, metrics)
-                })
-            } else {
-                let out = env.step(&action);
-                (out, batch.as_ref().map(|b| agent.update(b, std, &mut rng)))
-            };
+            let (out, metrics) = step_and_update(&mut env, &action, &mut agent, batch.as_ref(), cfg.stddev(step), &mut rng, cfg.overlap);
             let out = out?;
             episode.push(&action, out.terms.total as f32, &out.obs);
             terms.add(&out.terms);
@@ -382,6 +371,22 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
     }
     bar.finish_and_clear();
     Ok(TrainOutcome { state, evals, dir: dir.to_path_buf() })
+}
+
+/// One environment step with `action` and, given a batch, one update of
+/// `agent`: side by side on two threads with `overlap`, else in turn. Both
+/// give the same result, since the update reads only the batch and `rng`
+/// and the environment neither.
+pub fn step_and_update(env: &mut FlowEnv, action: &[f32], agent: &mut Agent, batch: Option<&Batch>, std: f64, rng: &mut ChaCha8Rng, overlap: bool) -> (Result<StepOut>, Option<UpdateMetrics>) {
+    if !overlap {
+        let out = env.step(action);
+        return (out, batch.map(|b| agent.update(b, std, rng)));
+    }
+    std::thread::scope(|scope| {
+        let update = batch.map(|b| scope.spawn(|| agent.update(b, std, rng)));
+        let out = env.step(action);
+        (out, update.map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))))
+    })
 }
 
 /// Fails (keeping what is on disk) when a weight of the agent is not finite.
