@@ -201,8 +201,35 @@ fn trains_the_same_twice(cfg: &str, flow: &str, dir: &Path) -> PathBuf {
     ok(&train_args(cfg, flow, a.to_str().unwrap()));
     ok(&train_args(cfg, flow, b.to_str().unwrap()));
     assert_eq!(rows_without_speed(&a.join("train.csv")), rows_without_speed(&b.join("train.csv")));
+    same_checkpoint(&a, &b);
     a
 }
+
+/// Every checkpoint file that two runs of one config write (networks,
+/// Adam's moments, replay, evaluations, the best policy) has the same bytes.
+fn same_checkpoint(a: &Path, b: &Path) {
+    for f in CHECKPOINT_FILES {
+        let (x, y) = (a.join(f), b.join(f));
+        if !x.exists() && !y.exists() {
+            continue;
+        }
+        let (x, y) = (std::fs::read(&x).unwrap_or_else(|e| panic!("{}: {e}", x.display())), std::fs::read(&y).unwrap_or_else(|e| panic!("{}: {e}", y.display())));
+        assert!(x == y, "{f} differs between {} and {}", a.display(), b.display());
+    }
+}
+
+const CHECKPOINT_FILES: [&str; 10] = [
+    "actor.safetensors",
+    "critic.safetensors",
+    "critic_target.safetensors",
+    "actor_optim.bpk",
+    "critic_optim.bpk",
+    "replay.npz",
+    "eval.csv",
+    "best/best.json",
+    "best/actor.safetensors",
+    "obs_norm.json",
+];
 
 #[test]
 fn train_rl_is_deterministic_and_resumes_after_a_kill() {
@@ -217,9 +244,14 @@ fn train_rl_is_deterministic_and_resumes_after_a_kill() {
     let k = dir.join("killed");
     let mut child = Command::new(env!("CARGO_BIN_EXE_genflow")).args(train_args(cfg, &flow, k.to_str().unwrap())).stderr(std::process::Stdio::null()).spawn().unwrap();
     let t0 = std::time::Instant::now();
-    while !k.join("state.json").exists() && t0.elapsed().as_secs() < 120 {
-        std::thread::sleep(std::time::Duration::from_millis(20));
+    // Past the seed frames, so that Adam's moments are part of what resumes.
+    let frames_in = |p: &Path| std::fs::read_to_string(p.join("state.json")).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()).and_then(|v| v["frames"].as_u64());
+    while frames_in(&k).is_none_or(|f| f < 160) && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
     }
+    // Killed at a moment that varies from run to run: inside a later
+    // checkpoint or between two, the resumed run must end the same.
+    std::thread::sleep(std::time::Duration::from_millis(std::process::id() as u64 % 97));
     child.kill().unwrap();
     child.wait().unwrap();
     let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(k.join("state.json")).unwrap()).unwrap();
@@ -231,10 +263,17 @@ fn train_rl_is_deterministic_and_resumes_after_a_kill() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stderr = String::from_utf8_lossy(&out.stderr);
     if state["finished"].as_bool() != Some(true) {
-        assert!(stderr.contains(&format!("resuming {} from frame {frames}", k.display())), "{stderr}");
+        // (From `frames`, or a later checkpoint that the kill interrupted after its commit.)
+        assert!(stderr.contains(&format!("resuming {} from frame", k.display())), "{stderr}");
+        let _ = frames;
     }
     let done: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(k.join("state.json")).unwrap()).unwrap();
     assert!(done["frames"].as_u64().unwrap() >= 400 && done["finished"].as_bool() == Some(true));
+    // ... and ends where the uninterrupted run ended: the same episodes,
+    // evaluations, networks, moments and replay, byte for byte.
+    let a = dir.join("a");
+    assert_eq!(rows_without_speed(&k.join("train.csv")), rows_without_speed(&a.join("train.csv")));
+    same_checkpoint(&a, &k);
     // Episodes are numbered on without gaps or repeats.
     let csv = std::fs::read_to_string(k.join("train.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();

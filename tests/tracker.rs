@@ -8,7 +8,7 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::tensors;
+use common::{csv_without, same_file, tensors};
 
 fn genflow(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().unwrap()
@@ -118,6 +118,13 @@ fn train_evaluate_track_and_collect_with_a_tiny_tracker() {
     let out = ok(&args);
     let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(s["steps"], 40);
+    // It ends as the uninterrupted run does: the same weights, AdamW moments
+    // and metric rows (the moments travel with the checkpoint).
+    let straight = dir.join("straight");
+    ok(&["train-tracker", "--config", long.to_str().unwrap(), "--dataset", d, "--out", straight.to_str().unwrap(), "--json"]);
+    same_file(&straight, &k, "tracker.safetensors");
+    same_file(&straight, &k, "optimizer.bpk");
+    assert_eq!(csv_without(&straight.join("metrics.csv"), "steps_per_s"), csv_without(&k.join("metrics.csv"), "steps_per_s"));
     // Another config into the same folder is refused, and the weights stay.
     let before = std::fs::read(k.join("tracker.safetensors")).unwrap();
     let err = fails(&["train-tracker", "--config", c, "--dataset", d, "--out", k.to_str().unwrap()]);

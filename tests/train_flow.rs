@@ -4,6 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod common;
+use common::{csv_without, same_file};
+
 fn genflow(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().unwrap()
 }
@@ -123,5 +126,11 @@ fn a_killed_training_resumes_from_its_last_checkpoint() {
     assert!(out.contains("\"steps\":400"), "{out}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
     assert_eq!(v["completed"][0], "vae");
+    // It ends as the uninterrupted run does: the same weights, AdamW moments and rows.
+    let straight = dir.join("straight");
+    ok(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", straight.to_str().unwrap(), "--stage", "vae", "--json"]);
+    same_file(&straight, &run, "autoencoder.safetensors");
+    same_file(&straight, &run, "optimizer.bpk");
+    assert_eq!(csv_without(&straight.join("metrics.csv"), "steps_per_s"), csv_without(&run.join("metrics.csv"), "steps_per_s"));
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -12,12 +12,14 @@
 //! A run folder holds the resolved config, `metrics.csv`, `loss.png`, the
 //! weights (`autoencoder.safetensors`, `denoiser.safetensors`, SafeTensors)
 //! and `state.json`. A killed run, started again, resumes from the last
-//! checkpoint (weights, stage, step; AdamW's moments restart). A NaN loss
-//! stops training with a message and leaves the last good checkpoint.
+//! checkpoint (weights, AdamW's moments in `optimizer.bpk`, stage, step,
+//! committed together) and ends with the tensors an uninterrupted run ends
+//! with: every step's random numbers come from (seed, stage, step). A NaN
+//! loss stops training with a message and leaves the last good checkpoint.
 
 use anyhow::{bail, Context, Result};
 use burn::module::Module;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleSnapshot;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
@@ -28,7 +30,7 @@ use std::time::Instant;
 
 use super::{training_frames, Autoencoder, Condition, Denoiser, FlowModelConfig, Scheduler};
 use crate::data::{Dataset, FlowSample};
-use crate::nn::{load_module as load, save_module as save};
+use crate::nn::{load_module as load, load_optimizer, save_module as save, save_optimizer, with_stable_ids};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -305,6 +307,8 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
     }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let cfg_path = dir.join("flow_config.json");
+    // A checkpoint a kill interrupted is finished (or dropped) first.
+    crate::io::recover(dir)?;
     let mut state = if dir.join("state.json").exists() {
         let old: TrainFlowConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path)?)?;
         if &old != cfg {
@@ -386,6 +390,9 @@ fn write_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
     crate::io::line_plot_png(&path.with_file_name("loss.png"), &series, true)
 }
 
+/// AdamW's moments of the stage in training, beside its weights.
+const OPTIMIZER_FILE: &str = "optimizer.bpk";
+
 fn optimizer(cfg: &TrainFlowConfig) -> AdamWConfig {
     AdamWConfig::new().with_weight_decay(cfg.weight_decay).with_beta_1(cfg.beta1).with_beta_2(cfg.beta2).with_epsilon(cfg.epsilon)
 }
@@ -412,6 +419,7 @@ impl StageRun<'_> {
         bar: &indicatif::ProgressBar,
         validate: impl FnOnce() -> Option<f64>,
         model: impl FnOnce() -> M,
+        opt: &ModuleOptimizer,
         path: &Path,
         state: &mut RunState,
         rows: &mut Vec<MetricRow>,
@@ -425,9 +433,15 @@ impl StageRun<'_> {
             self.report(rows.last().unwrap());
         }
         if step.done % self.cfg.checkpoint_every == 0 || last {
-            save(&model(), path)?;
+            // Weights, moments, rows and step land together (`io::Commit`).
             state.current = Some((self.s, step.done));
-            write_state(self.dir, state)?;
+            let commit = crate::io::Commit::begin(self.dir)?;
+            let stage = commit.staging();
+            save(&model(), &stage.join(path.file_name().expect("a weights file name")))?;
+            save_optimizer(opt, &stage.join(OPTIMIZER_FILE))?;
+            crate::io::write_csv(&stage.join("metrics.csv"), rows)?;
+            write_state(stage, state)?;
+            commit.finish()?;
             write_metrics(&self.dir.join("metrics.csv"), rows)?;
         }
         Ok(())
@@ -437,6 +451,16 @@ impl StageRun<'_> {
         let bar = crate::commands::progress(steps as u64, self.s.name());
         bar.set_position(start as u64);
         bar
+    }
+
+    /// A fresh AdamW for a stage that starts at step 0; the saved moments
+    /// for one that continues (the file holds the current stage's).
+    fn optimizer(&self, start: usize) -> Result<ModuleOptimizer> {
+        let opt = optimizer(self.cfg).init();
+        if start == 0 {
+            return Ok(opt);
+        }
+        load_optimizer(opt, &self.dir.join(OPTIMIZER_FILE)).with_context(|| format!("the {} stage to continue from", self.s.name()))
     }
 
     fn rng(&self, step: usize) -> ChaCha8Rng {
@@ -458,14 +482,14 @@ impl StageRun<'_> {
         let sc = self.cfg.stage(self.s);
         let ad = self.device.clone().autodiff();
         let path = self.dir.join("autoencoder.safetensors");
-        let mut ae = self.cfg.model.init_autoencoder(&ad);
+        let mut ae = with_stable_ids(self.cfg.model.init_autoencoder(&ad), "autoencoder");
         if start > 0 || self.s == Stage::Decoder {
             load(&mut ae, &path).context("the autoencoder to continue from")?;
         }
         if self.s == Stage::Decoder {
             ae.encoder = ae.encoder.no_grad();
         }
-        let mut opt = optimizer(self.cfg).init();
+        let mut opt = self.optimizer(start)?;
         let bar = self.bar(sc.steps, start);
         let t0 = Instant::now();
         let frames_per_ep = self.data.t;
@@ -479,7 +503,7 @@ impl StageRun<'_> {
             let grads = GradientsParams::from_grads(loss.backward(), &ae);
             ae = opt.step(sc.lr_at(step), ae, grads);
             let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
-            self.after_step(&step, &bar, || self.validate_ae(&ae.valid()), || ae.valid(), &path, state, rows)?;
+            self.after_step(&step, &bar, || self.validate_ae(&ae.valid()), || ae.valid(), &opt, &path, state, rows)?;
         }
         bar.finish_and_clear();
         Ok(())
@@ -515,7 +539,7 @@ impl StageRun<'_> {
         let val_latents = LatentCache::encode(&ae, self.val, self.device);
         let scale = *state.latent_scale.get_or_insert_with(|| latents.unit_variance_scale(16));
         let path = self.dir.join("denoiser.safetensors");
-        let mut model = self.cfg.model.init_denoiser(state.image_size, &ad);
+        let mut model = with_stable_ids(self.cfg.model.init_denoiser(state.image_size, &ad), "denoiser");
         if start > 0 || matches!(self.s, Stage::Motion) {
             load(&mut model, &path).context("the denoiser to continue from (train the spatial stage first)")?;
         }
@@ -525,7 +549,7 @@ impl StageRun<'_> {
             model.conditioning = model.conditioning.no_grad();
         }
         let scheduler = Scheduler::stable_diffusion();
-        let mut opt = optimizer(self.cfg).init();
+        let mut opt = self.optimizer(start)?;
         let bar = self.bar(sc.steps, start);
         let t0 = Instant::now();
         for step in start..sc.steps {
@@ -551,7 +575,7 @@ impl StageRun<'_> {
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = opt.step(sc.lr_at(step), model, grads);
             let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
-            self.after_step(&step, &bar, || self.validate_denoiser(&val_latents, &model.valid(), scale, motion), || model.valid(), &path, state, rows)?;
+            self.after_step(&step, &bar, || self.validate_denoiser(&val_latents, &model.valid(), scale, motion), || model.valid(), &opt, &path, state, rows)?;
         }
         bar.finish_and_clear();
         Ok(())

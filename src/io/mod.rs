@@ -1,12 +1,14 @@
-//! Files: atomic writes, metric CSV tables, numpy `.npy`/`.npz` arrays, animated GIFs.
+//! Files: atomic writes, multi-file checkpoints, metric CSV tables, numpy `.npy`/`.npz` arrays, animated GIFs.
 
 mod atomic;
+mod commit;
 mod csv;
 mod gif;
 mod npz;
 mod plot;
 
 pub use atomic::{write_atomic, AtomicFile};
+pub use commit::{recover, Commit};
 pub use csv::{read_csv, write_csv};
 pub use gif::write_gif;
 pub use plot::{line_plot_png, line_plot_png_fixed};

@@ -1,6 +1,6 @@
 //! Shared neural-network code: the compute device, LoRA-wrapped linear
 //! layers, multi-head attention with an optional context (cross-attention),
-//! sinusoidal embeddings, learning-rate schedules and SafeTensors checkpoints. Stages build their
+//! sinusoidal embeddings, learning-rate schedules, SafeTensors checkpoints and optimiser state. Stages build their
 //! models from these.
 
 mod attention;
@@ -8,6 +8,7 @@ mod checkpoint;
 mod device;
 mod embedding;
 mod lora;
+mod optim_state;
 mod resblock;
 mod schedule;
 
@@ -18,5 +19,6 @@ pub use device::{device, ComputeDevice};
 pub(crate) use device::seeded_for_test;
 pub use embedding::{sincos_2d, sinusoidal, sinusoidal_tensor};
 pub use lora::{LoraLinear, LoraLinearConfig};
+pub use optim_state::{load_optimizer, save_optimizer, with_stable_ids};
 pub use resblock::{conv3x3, group_norm, ResBlock};
 pub use schedule::warmup_cosine;

@@ -18,7 +18,7 @@ use std::path::Path;
 use super::networks::{Actor, Critic, Encoder};
 use super::obs_norm::ObsNorm;
 use super::replay::{Batch, Obs};
-use crate::nn::{load_module as load, save_module as save};
+use crate::nn::{load_module as load, load_optimizer, save_module as save, save_optimizer, with_stable_ids};
 
 /// Sizes and rates of the learner.
 #[derive(Clone, Debug, PartialEq)]
@@ -97,7 +97,10 @@ impl Agent {
         let target = Critic::new(repr, cfg.action_dim, cfg.feature_dim, cfg.hidden_dim, &mut rng, &device).soft_update(&critic, 1.0).no_grad();
         let actor = Actor::new(repr, cfg.action_dim, cfg.feature_dim, cfg.hidden_dim, &mut rng, &device);
         let opt = || AdamConfig::new().init();
-        Self { cfg, device, qnet: QNet { encoder, critic }, actor, target, critic_opt: opt(), actor_opt: opt(), obs_norm: None }
+        // Ids from paths, so that a saved optimiser state finds its parameters in a new process.
+        let qnet = with_stable_ids(QNet { encoder, critic }, "qnet");
+        let (actor, target) = (with_stable_ids(actor, "actor"), with_stable_ids(target, "critic_target"));
+        Self { cfg, device, qnet, actor, target, critic_opt: opt(), actor_opt: opt(), obs_norm: None }
     }
 
     fn obs_tensor(&self, obs: &Obs, rows: usize, augment: Option<&mut ChaCha8Rng>) -> Tensor<2> {
@@ -229,7 +232,22 @@ impl Agent {
         save(&self.target.clone().valid(), &dir.join("critic_target.safetensors"))
     }
 
-    /// Reads the networks written by `save` (Adam's moments start afresh).
+    /// Writes Adam's moments of the critic (with the encoder) and the actor
+    /// to `dir`, for `load_optimizers` to continue from.
+    pub fn save_optimizers(&self, dir: &Path) -> Result<()> {
+        save_optimizer(&self.critic_opt, &dir.join("critic_optim.bpk"))?;
+        save_optimizer(&self.actor_opt, &dir.join("actor_optim.bpk"))
+    }
+
+    /// Reads the moments `save_optimizers` wrote (a resumed run's next
+    /// update is then the one an uninterrupted run makes).
+    pub fn load_optimizers(&mut self, dir: &Path) -> Result<()> {
+        self.critic_opt = load_optimizer(self.critic_opt.clone(), &dir.join("critic_optim.bpk"))?;
+        self.actor_opt = load_optimizer(self.actor_opt.clone(), &dir.join("actor_optim.bpk"))?;
+        Ok(())
+    }
+
+    /// Reads the networks written by `save` (the optimisers stay as they are).
     pub fn load(&mut self, dir: &Path) -> Result<()> {
         load(&mut self.qnet, &dir.join("critic.safetensors"))?;
         load(&mut self.actor, &dir.join("actor.safetensors"))?;

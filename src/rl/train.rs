@@ -2,10 +2,12 @@
 //! observation. A run folder holds `config.json` (the resolved `rl`
 //! section and seed), `train.csv` (one row per episode), `eval.csv`,
 //! `success.png` and `rewards.png`, the networks (SafeTensors), the replay
-//! buffer (`replay.npz`) and `state.json`. A killed run, started again with
-//! the same config, resumes from its last checkpoint (networks, replay,
-//! counters; Adam's moments restart). A NaN loss stops training with a
-//! message and keeps the last good checkpoint.
+//! buffer (`replay.npz`), Adam's moments (`*_optim.bpk`) and `state.json`.
+//! A killed run, started again with the same config, resumes from its last
+//! checkpoint and ends as an uninterrupted run does: every random stream is
+//! drawn afresh per episode from (seed, episode), and checkpoints fall at
+//! episode ends. A NaN loss stops training with a message and keeps the
+//! last good checkpoint.
 
 use anyhow::{bail, Context, Result};
 use rand::{Rng, SeedableRng};
@@ -23,7 +25,7 @@ use super::flow_env::{FlowEnv, StepOut};
 use super::replay::{Batch, Episode, Replay};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
-use crate::io::{line_plot_png, line_plot_png_fixed, read_csv, write_atomic, write_csv};
+use crate::io::{line_plot_png, line_plot_png_fixed, read_csv, recover, write_atomic, write_csv, Commit};
 use crate::nn::{device, ComputeDevice};
 
 /// Reset seeds of `eval`'s held-out episodes start here (training starts use 0..).
@@ -92,6 +94,9 @@ pub struct RlState {
     pub episodes: usize,
     pub finished: bool,
     pub seconds: f64,
+    /// The last update's critic loss (the next episode's row reports it until an update).
+    #[serde(default)]
+    pub critic_loss: Option<f64>,
 }
 
 /// One training episode.
@@ -221,10 +226,11 @@ pub struct TrainOutcome {
 
 pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: bool) -> Result<TrainOutcome> {
     cfg.validate()?;
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create run folder {}", dir.display()))?;
     let run_cfg = RunConfig { seed, rl: cfg.clone() };
     let cfg_path = dir.join("config.json");
     let state_path = dir.join("state.json");
+    // A checkpoint a kill interrupted is finished (or dropped) first.
+    recover(dir)?;
     let mut state = RlState::default();
     if state_path.exists() {
         let old: RunConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path).with_context(|| format!("cannot read {}", cfg_path.display()))?)
@@ -234,12 +240,15 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
         if same(&old) != same(&run_cfg) {
             bail!("{} holds a run with another config; use a new --out folder (or delete it)", dir.display());
         }
-        state = serde_json::from_str(&std::fs::read_to_string(&state_path)?).with_context(|| format!("{}: not a train-rl state", state_path.display()))?;
-    } else {
+        let text = std::fs::read_to_string(&state_path).with_context(|| format!("cannot read {}", state_path.display()))?;
+        state = serde_json::from_str(&text).with_context(|| format!("{}: not a train-rl state", state_path.display()))?;
+    }
+    // The flow model and the task are checked before anything is written.
+    let mut env = make_env(cfg, kind, seed)?;
+    if !state_path.exists() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create run folder {}", dir.display()))?;
         write_atomic(&cfg_path, serde_json::to_string_pretty(&run_cfg)?.as_bytes())?;
     }
-
-    let mut env = make_env(cfg, kind, seed)?;
     let dev = device(kind, seed)?;
     let mut agent = Agent::new(agent_config(cfg, &env, seed), &dev);
     let (obs_dim, pixels) = env.obs_spec();
@@ -248,6 +257,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
     let mut evals: Vec<EvalRow> = read_csv(&dir.join("eval.csv"));
     if state.frames > 0 {
         agent.load(dir).context("the checkpoint to resume from")?;
+        agent.load_optimizers(dir).context("the checkpoint to resume from")?;
         replay.load(&dir.join("replay.npz")).context("the replay buffer to resume from")?;
         rows.retain(|r| r.frame <= state.frames);
         if !state.finished {
@@ -270,7 +280,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
     let seed_steps = cfg.seed_frames / cfg.action_repeat;
     let mut next_eval = (state.frames / cfg.eval_every + 1) * cfg.eval_every;
     let mut next_ckpt = (state.frames / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
-    let mut last_loss = None;
+    let mut last_loss = state.critic_loss;
     let mut best = BestPolicy::read(dir)?.filter(|b| b.frame <= state.frames);
     while state.frames < cfg.frames {
         // The seed frames are over: measure and freeze the observation
@@ -348,13 +358,13 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
         bar.set_position(state.frames.min(cfg.frames) as u64);
         bar.set_message(format!("{fps:.0} f/s R {:.1} succ {:.0}%", terms.total, 100.0 * rate));
         let last = state.frames >= cfg.frames;
+        let mut new_best = false;
         if state.frames >= next_eval || last {
             let (rate, ret, _) = evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _| Ok(()))?;
             evals.push(EvalRow { frame: state.frames, success_rate: rate, mean_return: ret });
             if best.as_ref().is_none_or(|b| b.beaten_by(rate, ret)) {
-                let b = BestPolicy { frame: state.frames, success_rate: rate, mean_return: ret };
-                save_best(dir, &agent, &b)?;
-                best = Some(b);
+                best = Some(BestPolicy { frame: state.frames, success_rate: rate, mean_return: ret });
+                new_best = true;
             }
             next_eval = (state.frames / cfg.eval_every + 1) * cfg.eval_every;
             if !json {
@@ -362,10 +372,13 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
                 if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
             }
         }
-        if state.frames >= next_ckpt || last {
+        // A new best policy is written with a checkpoint of its own, so that
+        // what is on disk always belongs to one moment of the run.
+        if state.frames >= next_ckpt || last || new_best {
             state.finished = last;
             state.seconds = seconds0 + t0.elapsed().as_secs_f64();
-            checkpoint(dir, &agent, &replay, &state, &rows, &evals)?;
+            state.critic_loss = last_loss;
+            checkpoint(dir, &agent, &replay, &state, &rows, &evals, best.as_ref().filter(|_| new_best))?;
             next_ckpt = (state.frames / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
         }
     }
@@ -397,33 +410,26 @@ fn ensure_finite(agent: &Agent, frame: usize, dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes the networks and the record that says which they are into
-/// `dir/best.new`, then puts that folder in the place of `dir/best`, so
-/// that `best/` never holds networks and a record of different evaluations.
-fn save_best(dir: &Path, agent: &Agent, best: &BestPolicy) -> Result<()> {
-    ensure_finite(agent, best.frame, dir)?;
-    let (new, b) = (dir.join("best.new"), dir.join("best"));
-    if new.exists() {
-        std::fs::remove_dir_all(&new).with_context(|| format!("cannot remove {}", new.display()))?;
-    }
-    std::fs::create_dir_all(&new).with_context(|| format!("cannot create {}", new.display()))?;
-    agent.save(&new)?;
-    write_atomic(new.join("best.json"), serde_json::to_string_pretty(best)?.as_bytes())?;
-    if b.exists() {
-        std::fs::remove_dir_all(&b).with_context(|| format!("cannot remove {}", b.display()))?;
-    }
-    std::fs::rename(&new, &b).with_context(|| format!("cannot rename {} to {}", new.display(), b.display()))
-}
-
-fn checkpoint(dir: &Path, agent: &Agent, replay: &Replay, state: &RlState, rows: &[EpisodeRow], evals: &[EvalRow]) -> Result<()> {
+/// One checkpoint, committed whole (`io::Commit`): the networks, Adam's
+/// moments, the replay, the tables and the state, and, given `best`, the
+/// networks into `best/` with the record of the evaluation that chose them.
+fn checkpoint(dir: &Path, agent: &Agent, replay: &Replay, state: &RlState, rows: &[EpisodeRow], evals: &[EvalRow], best: Option<&BestPolicy>) -> Result<()> {
     ensure_finite(agent, state.frames, dir)?;
-    agent.save(dir)?;
-    replay.save(&dir.join("replay.npz"))?;
-    write_csv(&dir.join("train.csv"), rows)?;
-    write_csv(&dir.join("eval.csv"), evals)?;
-    plots(dir, rows, evals)?;
-    // The state goes last: it says the files above are complete.
-    write_atomic(dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())
+    let commit = Commit::begin(dir)?;
+    let stage = commit.staging();
+    agent.save(stage)?;
+    agent.save_optimizers(stage)?;
+    replay.save(&stage.join("replay.npz"))?;
+    write_csv(&stage.join("train.csv"), rows)?;
+    write_csv(&stage.join("eval.csv"), evals)?;
+    if let Some(b) = best {
+        std::fs::create_dir_all(stage.join("best")).with_context(|| format!("cannot create {}", stage.join("best").display()))?;
+        agent.save(&stage.join("best"))?;
+        write_atomic(stage.join("best").join("best.json"), serde_json::to_string_pretty(b)?.as_bytes())?;
+    }
+    write_atomic(stage.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())?;
+    commit.finish()?;
+    plots(dir, rows, evals)
 }
 
 /// `success.png`: evaluation success rate (blue) and the training

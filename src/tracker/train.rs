@@ -4,7 +4,8 @@
 //! after a kill (weights, config, state, metrics CSV and a loss PNG).
 //!
 //! Run folder: `tracker.safetensors`, `tracker_config.json`, `state.json`,
-//! `metrics.csv`, `loss.png`. Adam's moments restart on resume.
+//! `metrics.csv`, `loss.png`, `optimizer.bpk` (AdamW's moments). A resumed
+//! run ends with the tensors and rows of an uninterrupted one.
 
 use anyhow::{bail, Context, Result};
 use burn::module::Module;
@@ -22,7 +23,10 @@ use super::data::{load_episode, sample_clip, Clip, TrackingEpisode};
 use super::model::{TrackerNet, WindowInput, WindowOutput, STRIDE};
 use super::TrackerConfig;
 use crate::data::Dataset;
-use crate::nn::{load_module, save_module};
+use crate::nn::{load_module, load_optimizer, save_module, save_optimizer, with_stable_ids};
+
+/// AdamW's moments, beside the weights.
+const OPTIMIZER_FILE: &str = "optimizer.bpk";
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrackerState {
@@ -34,6 +38,9 @@ pub struct TrackerState {
     /// Seconds of training so far, over every resumed part.
     #[serde(default)]
     pub seconds: f64,
+    /// The losses since the last metrics row (that row reports their mean).
+    #[serde(default)]
+    pub recent_losses: Vec<f64>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -213,6 +220,8 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let cfg_path = dir.join("tracker_config.json");
+    // A checkpoint a kill interrupted is finished (or dropped) first.
+    crate::io::recover(dir)?;
     let mut state = if dir.join("state.json").exists() {
         let old: TrackerConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path).with_context(|| format!("{} has a state.json but no readable tracker_config.json", dir.display()))?)?;
         if &old != cfg {
@@ -221,7 +230,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
         serde_json::from_str::<TrackerState>(&std::fs::read_to_string(dir.join("state.json"))?).with_context(|| format!("{}/state.json", dir.display()))?
     } else {
         let (train_episodes, val_episodes) = crate::diffusion::split(ds.len(), cfg.holdout_every);
-        TrackerState { step: 0, size: ds.manifest.size, dataset: dataset.display().to_string(), train_episodes, val_episodes, seconds: 0.0 }
+        TrackerState { step: 0, size: ds.manifest.size, dataset: dataset.display().to_string(), train_episodes, val_episodes, seconds: 0.0, recent_losses: vec![] }
     };
     let load = |ids: &[usize]| ids.iter().map(|&i| load_episode(&ds, i)).collect::<Result<Vec<TrackingEpisode>>>();
     let train_eps = load(&state.train_episodes)?;
@@ -240,17 +249,19 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     let device = crate::nn::device(device_kind, seed)?;
     let ad = device.clone().autodiff();
     let weights = dir.join("tracker.safetensors");
-    let mut net = TrackerNet::new(&cfg.model, &ad);
+    // Ids from paths, so that the saved AdamW moments find their parameters on resume.
+    let mut net = with_stable_ids(TrackerNet::new(&cfg.model, &ad), "tracker");
+    let mut opt = AdamWConfig::new().with_weight_decay(cfg.weight_decay).with_grad_clipping(Some(GradientClippingConfig::Norm(1.0))).init();
     if state.step > 0 {
         load_module(&mut net, &weights).context("the tracker to continue from")?;
+        opt = load_optimizer(opt, &dir.join(OPTIMIZER_FILE)).context("the tracker to continue from")?;
     }
-    let mut opt = AdamWConfig::new().with_weight_decay(cfg.weight_decay).with_grad_clipping(Some(GradientClippingConfig::Norm(1.0))).init();
     let metrics_path = dir.join("metrics.csv");
     let mut rows: Vec<TrackerRow> = crate::io::read_csv::<TrackerRow>(&metrics_path).into_iter().filter(|r| r.step <= state.step).collect();
     let bar = crate::commands::progress(cfg.steps as u64, "tracker");
     bar.set_position(state.step as u64);
     let (t0, start, seconds0) = (Instant::now(), state.step, state.seconds);
-    let mut recent = Vec::new();
+    let mut recent = std::mem::take(&mut state.recent_losses);
     for step in state.step..cfg.steps {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7ac6_0000_0000 ^ step as u64);
         let mut clips = Vec::with_capacity(cfg.batch);
@@ -285,10 +296,17 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
             rows.push(row);
         }
         if done % cfg.checkpoint_every == 0 || last {
-            save_module(&net.valid(), &weights)?;
             state.step = done;
             state.seconds = seconds0 + t0.elapsed().as_secs_f64();
-            write_state(dir, &state)?;
+            state.recent_losses = recent.clone();
+            // Weights, moments, rows and step land together (`io::Commit`).
+            let commit = crate::io::Commit::begin(dir)?;
+            let stage = commit.staging();
+            save_module(&net.valid(), &stage.join("tracker.safetensors"))?;
+            save_optimizer(&opt, &stage.join(OPTIMIZER_FILE))?;
+            crate::io::write_csv(&stage.join("metrics.csv"), &rows)?;
+            write_state(stage, &state)?;
+            commit.finish()?;
             write_rows(&metrics_path, &rows)?;
         }
     }

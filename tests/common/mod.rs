@@ -21,3 +21,20 @@ pub fn tensors(path: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
         })
         .collect()
 }
+
+/// The lines of a CSV file with the named column left out (a throughput
+/// column, the one thing a resumed run may not repeat).
+#[allow(dead_code)]
+pub fn csv_without(path: &Path, column: &str) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let header: Vec<&str> = text.lines().next().unwrap_or_default().split(',').collect();
+    let skip = header.iter().position(|&h| h == column);
+    text.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| Some(*i) != skip).map(|(_, v)| v).collect::<Vec<_>>().join(",")).collect()
+}
+
+/// Asserts that file `name` has the same bytes in folders `a` and `b`.
+#[allow(dead_code)]
+pub fn same_file(a: &Path, b: &Path, name: &str) {
+    let read = |d: &Path| std::fs::read(d.join(name)).unwrap_or_else(|e| panic!("{}: {e}", d.join(name).display()));
+    assert!(read(a) == read(b), "{name} differs between {} and {}", a.display(), b.display());
+}
