@@ -253,3 +253,51 @@ fn zero_sizes_and_zero_workers_are_refused() {
     assert!(err.contains("--workers") && err.contains("at least 1"), "{err}");
     assert!(!data.exists(), "nothing written for a refused collect");
 }
+
+/// `--dump` naming a folder is refused before the rollout, with no
+/// temporary file left in it.
+#[test]
+fn rollout_dump_into_a_folder_is_refused_cleanly() {
+    let dir = scratch("dump-dir");
+    let actions = dir.join("a.npy");
+    write_npy_f64(&actions, &[2, 4], &[0.0; 8]).unwrap();
+    let target = dir.join("out");
+    std::fs::create_dir_all(&target).unwrap();
+    let err = fails(&["envs", "rollout", "--robot", "sphere", "--seed", "1", "--actions", p(&actions), "--dump", p(&target)]);
+    assert!(err.contains("--dump") && err.contains("folder"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.contains(".tmp")).collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
+}
+
+/// train-rl with a flow checkpoint that is not a flow model fails before
+/// writing its run folder, so a corrected rerun into it starts clean.
+#[test]
+fn train_rl_with_a_bad_flow_checkpoint_writes_nothing() {
+    let dir = scratch("bad-flow");
+    let flow = dir.join("not-a-flow-model");
+    std::fs::create_dir_all(&flow).unwrap();
+    std::fs::write(flow.join("state.json"), "{\"completed\": [").unwrap();
+    let out = dir.join("run");
+    let err = fails(&["train-rl", "--flow-checkpoint", p(&flow), "--out", p(&out), "--frames", "100"]);
+    assert!(err.contains("state.json") && err.contains("not a valid train-flow state"), "{err}");
+    assert!(!out.exists(), "the run folder was written before the flow model was checked");
+}
+
+/// `flow.vae.batch: 0` is refused by key before anything is written.
+#[test]
+fn a_zero_flow_batch_is_refused_by_key() {
+    let dir = scratch("flow-batch");
+    let quickstart = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/quickstart.yaml")).unwrap();
+    let start = quickstart.find("  vae: {").expect("a vae stage line");
+    let line_end = start + quickstart[start..].find('\n').unwrap();
+    let line = &quickstart[start..line_end];
+    let batch = line.find("batch: ").expect("the vae stage sets its batch");
+    let digits = line[batch + 7..].find(|c: char| !c.is_ascii_digit()).unwrap();
+    let edited = format!("{}{}0{}", &quickstart[..start], &line[..batch + 7], &quickstart[start + batch + 7 + digits..]);
+    let cfg = dir.join("zero.yaml");
+    std::fs::write(&cfg, edited).unwrap();
+    let out = dir.join("flow");
+    let err = fails(&["train-flow", "--config", p(&cfg), "--dataset", p(&dir.join("no-data")), "--out", p(&out)]);
+    assert!(err.contains("flow.vae.batch") && err.contains("at least 1"), "{err}");
+    assert!(!out.exists(), "nothing written for a refused config");
+}

@@ -86,7 +86,9 @@ fn a_killed_run_resumes_to_the_same_files() {
     assert!(!cut.join("manifest.json").exists() || files(&cut).len() < 12, "the run was cut short");
     let before = files(&cut).len();
     assert!(before < 12, "killed before the end ({before} files)");
-    collect(&cfg, &cut, 1);
+    // Resumed with another number of workers: the same run (the episodes
+    // are the same bytes whatever the count), so it is accepted.
+    collect(&cfg, &cut, 2);
     assert!(files(&whole) == files(&cut), "the resumed dataset differs from an uninterrupted one");
     assert_eq!(Manifest::load(&whole).unwrap().episodes, Manifest::load(&cut).unwrap().episodes);
 
@@ -100,6 +102,15 @@ fn a_killed_run_resumes_to_the_same_files() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("another config"));
     assert!(files(&whole) == files(&cut));
+
+    // A folder of unrelated files is not collected into.
+    let busy = dir.join("busy");
+    std::fs::create_dir_all(&busy).unwrap();
+    std::fs::write(busy.join("notes.txt"), "mine").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_genflow")).args(["collect", "--config", cfg.to_str().unwrap(), "--out", busy.to_str().unwrap()]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("notes.txt") && err.contains("not a collect run"), "{err}");
+    assert_eq!(std::fs::read_dir(&busy).unwrap().count(), 1, "nothing written beside the unrelated file");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -134,3 +134,44 @@ fn a_killed_training_resumes_from_its_last_checkpoint() {
     assert_eq!(csv_without(&straight.join("metrics.csv"), "steps_per_s"), csv_without(&run.join("metrics.csv"), "steps_per_s"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A run folder that no longer matches (another dataset, a corrupt record
+/// or weights file) is refused with the file named, not trained into.
+#[test]
+fn mismatched_or_corrupt_run_folders_are_refused_by_name() {
+    let dir = std::env::temp_dir().join(format!("genflow-train-bad-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = tiny_config(&dir, 2);
+    let c = cfg.to_str().unwrap();
+    let (d, other, run) = (dir.join("data"), dir.join("other"), dir.join("run"));
+    ok(&["collect", "--config", c, "--out", d.to_str().unwrap()]);
+    ok(&["collect", "--config", c, "--episodes-per-task", "2", "--out", other.to_str().unwrap()]);
+    let train = |data: &Path| genflow(&["train-flow", "--config", c, "--dataset", data.to_str().unwrap(), "--out", run.to_str().unwrap(), "--stage", "joint"]);
+    let err_of = |o: Output| {
+        assert!(!o.status.success(), "accepted: {}", String::from_utf8_lossy(&o.stdout));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    assert!(train(&d).status.success());
+    let err = err_of(train(&other));
+    assert!(err.contains("trained on the dataset") && err.contains("other"), "{err}");
+
+    // A finished run whose denoiser file was damaged is not "trained".
+    let weights = run.join("denoiser.safetensors");
+    let good = std::fs::read(&weights).unwrap();
+    std::fs::write(&weights, &good[..good.len() / 2]).unwrap();
+    let err = err_of(train(&d));
+    assert!(err.contains("denoiser.safetensors"), "{err}");
+    std::fs::write(&weights, &good).unwrap();
+    assert!(train(&d).status.success());
+
+    for file in ["state.json", "flow_config.json"] {
+        let path = run.join(file);
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::write(&path, &text[..text.len() / 2]).unwrap();
+        let err = err_of(train(&d));
+        assert!(err.contains(&path.display().to_string()), "{file} not named: {err}");
+        std::fs::write(&path, text).unwrap();
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

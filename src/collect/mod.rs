@@ -182,19 +182,27 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
         }
     }
     let episodes_dir = out.join("episodes");
-    std::fs::create_dir_all(&episodes_dir).with_context(|| format!("cannot create {}", episodes_dir.display()))?;
-    // A resumed run must be the same run: same config, same seed.
-    let identity = RunIdentity { seed, noise_std: noise.std, noise_offset: noise.offset, config: cfg.clone() };
+    // A resumed run must be the same run: same config, same seed. The
+    // number of workers is not part of it: the episodes are the same bytes
+    // whatever it is.
+    let identity = RunIdentity { seed, noise_std: noise.std, noise_offset: noise.offset, config: CollectConfig { workers: 1, ..cfg.clone() } };
     let id_path = out.join("collect.json");
     if id_path.exists() {
-        let old: RunIdentity = serde_json::from_str(&std::fs::read_to_string(&id_path)?)
-            .with_context(|| format!("{} is not a genflow collect record", id_path.display()))?;
+        let old: RunIdentity = crate::io::read_json(&id_path, "genflow collect record")?;
+        let old = RunIdentity { config: CollectConfig { workers: 1, ..old.config.clone() }, ..old };
         if old != identity {
             bail!("{} holds a dataset made with another config or seed; collect into a new --out folder", out.display());
         }
     } else {
+        // Never mixed into a folder of other files.
+        let other = std::fs::read_dir(out).ok().and_then(|mut d| d.next()).and_then(|e| e.ok());
+        if let Some(e) = other {
+            bail!("--out {} already holds {} and is not a collect run (no collect.json); collect into a new or empty folder", out.display(), e.file_name().to_string_lossy());
+        }
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
         crate::io::write_atomic(&id_path, serde_json::to_string_pretty(&identity)?.as_bytes())?;
     }
+    std::fs::create_dir_all(&episodes_dir).with_context(|| format!("cannot create {}", episodes_dir.display()))?;
 
     let done: Vec<Option<EpisodeRecord>> = jobs.iter().map(|j| finished(&episodes_dir, j)).collect();
     let todo: Vec<usize> = (0..jobs.len()).filter(|&i| done[i].is_none()).collect();

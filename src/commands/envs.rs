@@ -159,6 +159,9 @@ pub enum Start<'a> {
 /// Replays an action sequence (`.npy`, shape [T, action_dim]) and dumps
 /// every step's robot state, object poses and success flag to `.npz`.
 pub fn rollout(task: &str, robot: RobotKind, start: Start, actions: &Path, dump: &Path, json: bool) -> Result<()> {
+    if dump.is_dir() {
+        bail!("--dump {}: a folder; expected the path of an .npz file to write", dump.display());
+    }
     let mut env = Env::new(task, robot)?;
     let (values, shape) = read_npy_f64(actions)?;
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {

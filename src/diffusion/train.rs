@@ -115,6 +115,22 @@ impl TrainFlowConfig {
     /// Checks the values serde cannot (the `flow` section of a config).
     pub fn validate(&self) -> Result<()> {
         self.model.conditioning.validate()?;
+        for (name, st) in [("vae", &self.vae), ("decoder", &self.decoder), ("spatial", &self.spatial), ("motion", &self.motion), ("joint", &self.joint)] {
+            if st.batch == 0 {
+                bail!("flow.{name}.batch: expected at least 1, got 0");
+            }
+            if !(st.lr > 0.0 && st.lr.is_finite()) {
+                bail!("flow.{name}.lr: expected a positive learning rate, got {}", st.lr);
+            }
+        }
+        for (key, v) in [("flow.val_every", self.val_every), ("flow.checkpoint_every", self.checkpoint_every)] {
+            if v == 0 {
+                bail!("{key}: expected at least 1, got 0");
+            }
+        }
+        if !(0.0..=1.0).contains(&self.cond_drop) {
+            bail!("flow.cond_drop: expected a probability in 0..=1, got {}", self.cond_drop);
+        }
         if let Some(g) = self.min_snr_gamma {
             if !(g > 0.0 && g.is_finite()) {
                 bail!("flow.min_snr_gamma: expected a positive number (5 in Hang et al.), got {g}");
@@ -149,6 +165,9 @@ pub struct RunState {
     pub train_episodes: Vec<usize>,
     pub val_episodes: Vec<usize>,
     pub dataset: String,
+    /// sha256 of the dataset's `manifest.json`: a resume on another dataset is refused.
+    #[serde(default)]
+    pub dataset_sha256: Option<String>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -176,8 +195,11 @@ pub struct Run {
 
 impl Run {
     pub fn open(dir: &Path) -> Result<Self> {
-        let state: RunState = serde_json::from_str(&std::fs::read_to_string(dir.join("state.json")).with_context(|| format!("{} is not a train-flow run (no state.json)", dir.display()))?)?;
-        let config: TrainFlowConfig = serde_json::from_str(&std::fs::read_to_string(dir.join("flow_config.json"))?)?;
+        if !dir.join("state.json").is_file() {
+            bail!("{} is not a train-flow run (no state.json)", dir.display());
+        }
+        let state: RunState = crate::io::read_json(&dir.join("state.json"), "train-flow state")?;
+        let config: TrainFlowConfig = crate::io::read_json(&dir.join("flow_config.json"), "train-flow config")?;
         Ok(Self { dir: dir.to_path_buf(), state, config })
     }
 
@@ -301,24 +323,35 @@ impl LatentCache {
 
 /// Trains `stage` (and the stages before it that `all`/`joint` imply) into `dir`.
 pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, device_kind: crate::nn::ComputeDevice, seed: u64, json: bool) -> Result<Vec<MetricRow>> {
+    cfg.validate()?;
     let ds = Dataset::open(dataset)?;
     if ds.is_empty() {
         bail!("{}: the dataset has no episodes", dataset.display());
     }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let cfg_path = dir.join("flow_config.json");
+    let state_path = dir.join("state.json");
     // A checkpoint a kill interrupted is finished (or dropped) first.
     crate::io::recover(dir)?;
-    let mut state = if dir.join("state.json").exists() {
-        let old: TrainFlowConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path)?)?;
+    let dataset_sha256 = crate::data::file_sha256(&dataset.join("manifest.json"))?;
+    let resuming = state_path.exists();
+    let mut state = if resuming {
+        let text = std::fs::read_to_string(&cfg_path).with_context(|| format!("{} has a state.json but no readable flow_config.json", dir.display()))?;
+        let old: TrainFlowConfig = serde_json::from_str(&text).with_context(|| format!("{}: not a train-flow config", cfg_path.display()))?;
         if &old != cfg {
             bail!("{} was trained with another flow config; train into a new --out folder", dir.display());
         }
-        let s: RunState = serde_json::from_str(&std::fs::read_to_string(dir.join("state.json"))?)?;
+        let text = std::fs::read_to_string(&state_path).with_context(|| format!("cannot read {}", state_path.display()))?;
+        let s: RunState = serde_json::from_str(&text).with_context(|| format!("{}: not a train-flow state", state_path.display()))?;
+        let other = match &s.dataset_sha256 {
+            Some(h) => h != &dataset_sha256,
+            None => s.train_episodes.iter().chain(&s.val_episodes).any(|&e| e >= ds.len()),
+        };
+        if other {
+            bail!("{} was trained on the dataset {}, not on {}; train into a new --out folder", dir.display(), s.dataset, dataset.display());
+        }
         s
     } else {
         let (train_episodes, val_episodes) = split(ds.len(), cfg.holdout_every);
-        crate::io::write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
         RunState {
             image_size: ds.manifest.size,
             t: ds.manifest.t,
@@ -327,17 +360,26 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
             train_episodes,
             val_episodes,
             dataset: dataset.display().to_string(),
+            dataset_sha256: Some(dataset_sha256),
             ..Default::default()
         }
     };
     let fill = cfg.model.fill_static;
     let train_data = Data::load(&ds, &state.train_episodes, fill)?;
     let val_data = Data::load(&ds, &state.val_episodes, fill)?;
+    // Written once the dataset has been read: a refused run leaves nothing behind.
+    if !resuming {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        crate::io::write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
+    }
     let metrics_path = dir.join("metrics.csv");
     let mut rows = crate::io::read_csv::<MetricRow>(&metrics_path);
     let device = crate::nn::device(device_kind, seed)?;
     for s in stage.plan() {
         if state.completed.contains(&s) {
+            // Trained before: its weights must still be readable (a corrupt
+            // file is not reported as trained).
+            check_weights(cfg, dir, s, &state, &device)?;
             continue;
         }
         let start_step = match state.current {
@@ -355,6 +397,15 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
     }
     write_metrics(&metrics_path, &rows)?;
     Ok(rows)
+}
+
+/// Fails, naming the file, when the weights a finished stage wrote do not load.
+fn check_weights(cfg: &TrainFlowConfig, dir: &Path, s: Stage, state: &RunState, device: &Device) -> Result<()> {
+    match s {
+        Stage::Vae | Stage::Decoder => load(&mut cfg.model.init_autoencoder(device), &dir.join("autoencoder.safetensors")),
+        _ => load(&mut cfg.model.init_denoiser(state.image_size, device), &dir.join("denoiser.safetensors")),
+    }
+    .with_context(|| format!("the {} stage, trained before", s.name()))
 }
 
 struct StageRun<'a> {

@@ -34,8 +34,15 @@ impl AtomicFile {
         let file = self.file.take().expect("committed once");
         file.sync_all().with_context(|| format!("cannot write {}", self.tmp.display()))?;
         drop(file);
-        std::fs::rename(&self.tmp, &self.path)
-            .with_context(|| format!("cannot move {} to {}", self.tmp.display(), self.path.display()))
+        if self.path.is_dir() {
+            let _ = std::fs::remove_file(&self.tmp);
+            anyhow::bail!("cannot write {}: it is a folder; give a file name", self.path.display());
+        }
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| {
+            // Nothing is left behind when the move fails.
+            let _ = std::fs::remove_file(&self.tmp);
+            anyhow::anyhow!("cannot move {} to {}: {e}", self.tmp.display(), self.path.display())
+        })
     }
 }
 

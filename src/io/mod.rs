@@ -4,6 +4,7 @@ mod atomic;
 mod commit;
 mod csv;
 mod gif;
+mod json;
 mod npz;
 mod plot;
 
@@ -11,5 +12,6 @@ pub use atomic::{write_atomic, AtomicFile};
 pub use commit::{recover, Commit};
 pub use csv::{read_csv, write_csv};
 pub use gif::write_gif;
+pub use json::read_json;
 pub use plot::{line_plot_png, line_plot_png_fixed};
 pub use npz::{read_npy_f64, write_npy_f64, Npz, NpzReader};

@@ -41,6 +41,9 @@ pub struct TrackerState {
     /// The losses since the last metrics row (that row reports their mean).
     #[serde(default)]
     pub recent_losses: Vec<f64>,
+    /// sha256 of the dataset's `manifest.json`: a resume on another dataset is refused.
+    #[serde(default)]
+    pub dataset_sha256: Option<String>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -218,25 +221,37 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     if ds.is_empty() {
         bail!("{}: the dataset has no episodes", dataset.display());
     }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let cfg_path = dir.join("tracker_config.json");
     // A checkpoint a kill interrupted is finished (or dropped) first.
     crate::io::recover(dir)?;
+    let dataset_sha256 = crate::data::file_sha256(&dataset.join("manifest.json"))?;
     let mut state = if dir.join("state.json").exists() {
-        let old: TrackerConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path).with_context(|| format!("{} has a state.json but no readable tracker_config.json", dir.display()))?)?;
+        let text = std::fs::read_to_string(&cfg_path).with_context(|| format!("{} has a state.json but no readable tracker_config.json", dir.display()))?;
+        let old: TrackerConfig = serde_json::from_str(&text).with_context(|| format!("{}: not a train-tracker config", cfg_path.display()))?;
         if &old != cfg {
             bail!("{} was trained with another tracker config; train into a new --out folder", dir.display());
         }
-        serde_json::from_str::<TrackerState>(&std::fs::read_to_string(dir.join("state.json"))?).with_context(|| format!("{}/state.json", dir.display()))?
+        let state_path = dir.join("state.json");
+        let text = std::fs::read_to_string(&state_path).with_context(|| format!("cannot read {}", state_path.display()))?;
+        let s: TrackerState = serde_json::from_str(&text).with_context(|| format!("{}: not a train-tracker state", state_path.display()))?;
+        let other = match &s.dataset_sha256 {
+            Some(h) => h != &dataset_sha256,
+            None => s.train_episodes.iter().chain(&s.val_episodes).any(|&e| e >= ds.len()),
+        };
+        if other {
+            bail!("{} was trained on the dataset {}, not on {}; train into a new --out folder", dir.display(), s.dataset, dataset.display());
+        }
+        s
     } else {
         let (train_episodes, val_episodes) = crate::diffusion::split(ds.len(), cfg.holdout_every);
-        TrackerState { step: 0, size: ds.manifest.size, dataset: dataset.display().to_string(), train_episodes, val_episodes, seconds: 0.0, recent_losses: vec![] }
+        TrackerState { step: 0, size: ds.manifest.size, dataset: dataset.display().to_string(), train_episodes, val_episodes, seconds: 0.0, recent_losses: vec![], dataset_sha256: Some(dataset_sha256.clone()) }
     };
     let load = |ids: &[usize]| ids.iter().map(|&i| load_episode(&ds, i)).collect::<Result<Vec<TrackingEpisode>>>();
     let train_eps = load(&state.train_episodes)?;
     let val_eps = load(&state.val_episodes)?;
     let size = state.size;
     if !dir.join("state.json").exists() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         crate::io::write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
     }
     // Fixed held-out clips.
