@@ -143,6 +143,10 @@ fn rollout_replays_actions_and_dumps_states() {
     let err = fails(&["envs", "rollout", "--robot", "sphere", "--init", p(&bad_init), "--actions", p(&actions), "--dump", p(&out)]);
     assert!(err.contains("bad_init.yaml") && err.contains("cup"), "{err}");
     assert!(!out.exists());
+    std::fs::write(&bad_init, "positions:\n  mug: [.nan, 0.0, 0.045]\n  plate: [0.55, 0.28, 0.005]\n").unwrap();
+    let err = fails(&["envs", "rollout", "--robot", "sphere", "--init", p(&bad_init), "--actions", p(&actions), "--dump", p(&out)]);
+    assert!(err.contains("bad_init.yaml") && err.contains("positions.mug") && err.contains("finite"), "{err}");
+    assert!(!out.exists());
     let err = fails(&["envs", "rollout", "--robot", "sphere", "--seed", "1", "--actions", p(&dir.join("none.npy")), "--dump", p(&out)]);
     assert!(err.contains("none.npy"), "{err}");
     std::fs::remove_dir_all(&dir).ok();

@@ -104,6 +104,9 @@ fn train_evaluate_track_and_collect_with_a_tiny_tracker() {
     assert_eq!(csv.lines().count(), 1 + 3, "a row every 2 steps:\n{csv}");
     ok(&["train-tracker", "--config", c, "--dataset", d, "--out", b.to_str().unwrap(), "--json"]);
     assert!(tensors(&a.join("tracker.safetensors")) == tensors(&b.join("tracker.safetensors")), "same seed, same weights");
+    // ... written to the same bytes (sorted headers, moments in name order).
+    same_file(&a, &b, "tracker.safetensors");
+    same_file(&a, &b, "optimizer.bpk");
 
     // A run killed after its first checkpoint resumes and finishes.
     let long = tiny_config(&dir, 40, "long.yaml");

@@ -179,7 +179,10 @@ pub fn rollout(task: &str, robot: RobotKind, start: Start, actions: &Path, dump:
             let text = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
             let init: Init = parse_yaml(&text, &p.display().to_string())?;
             let expected = env.task().sample_init(&mut ChaCha8Rng::seed_from_u64(0));
-            for name in init.positions.keys() {
+            for (name, xyz) in &init.positions {
+                if let Some(v) = xyz.iter().find(|v| !v.is_finite()) {
+                    bail!("{}: positions.{name}: {v} is not a position; expected finite metres [x, y, z]", p.display());
+                }
                 if !expected.positions.contains_key(name) {
                     let known: Vec<_> = expected.positions.keys().cloned().collect();
                     bail!("{}: positions.{name}: not a position of {task} (expected: {})", p.display(), known.join(", "));
