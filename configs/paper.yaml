@@ -1,4 +1,4 @@
-# genflow with the paper's sizes (GenFlowRL supplementary; REFERENCES.md).
+# genflow with the paper's sizes (the GenFlowRL supplementary material).
 seed: 0
 envs:
   task: pick-n-place

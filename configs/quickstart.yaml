@@ -61,7 +61,7 @@ flow:
   beta2: 0.999
   epsilon: 1.0e-8
   cond_drop: 0.1
-  min_snr_gamma: null       # e.g. 5: min-SNR loss weighting (Hang et al. 2023); null: the plain MSE. It helped on 262 episodes and hurt on this config's 36 (README)
+  min_snr_gamma: null       # e.g. 5: min-SNR loss weighting (Hang et al. 2023); null: the plain MSE. It helped on 262 episodes and hurt on this config's 36 (docs/results/flow-model.md)
   holdout_every: 10          # every 10th episode is held out
   val_every: 50
   checkpoint_every: 100

@@ -24,7 +24,7 @@ pub struct Config {
     /// The learned tracker (a config without the section gets the quickstart's).
     #[serde(default = "quickstart_tracker")]
     pub tracker: crate::tracker::TrackerConfig,
-    pub pipeline: crate::commands::pipeline::PipelineConfig,
+    pub pipeline: PipelineConfig,
 }
 
 /// Defaults for the `envs` and `render` commands.
@@ -129,4 +129,14 @@ impl Config {
 /// Parses YAML into `T`; errors carry the file name and the key path.
 pub fn parse_yaml<T: DeserializeOwned>(text: &str, file: &str) -> Result<T> {
     serde_saphyr::from_str::<T>(text).map_err(|e| anyhow!("{file}: {}", e.to_string().trim_start_matches("error: ")))
+}
+
+/// The `pipeline` section: what `genflow pipeline` runs after collect.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// Training stages of the flow model (as `train-flow --stage`).
+    pub flow_stage: crate::diffusion::Stage,
+    /// Evaluation episodes of the final policy.
+    pub eval_episodes: usize,
 }

@@ -498,11 +498,11 @@ fn run(cli: Cli) -> Result<()> {
                 c.policy_checkpoint = policy_checkpoint;
             }
             cfg.validate_collect()?;
-            genflow::collect::run(&cfg.collect, seed.unwrap_or(cfg.seed), noise(&cfg), &out, common.json).map(|_| ())
+            commands::collect::run(&cfg.collect, seed.unwrap_or(cfg.seed), noise(&cfg), &out, common.json).map(|_| ())
         }
         Command::TrainFlow { dataset, out, stage, device, seed, common } => {
             let cfg = Config::load(common.config.as_deref())?;
-            let rows = genflow::diffusion::train(&cfg.flow, &dataset, &out, stage, device, seed.unwrap_or(cfg.seed), common.json)?;
+            let rows = genflow::diffusion::train(&cfg.flow, &dataset, &out, stage, device, seed.unwrap_or(cfg.seed), commands::report_for(common.json))?;
             commands::train::summarise(&rows, &out, common.json)
         }
         Command::Generate { checkpoint, env, image, text, keypoints, out, device, common } => {

@@ -16,7 +16,7 @@ use crate::tracker::{LearnedTracker, Observation, OracleTracker, PointTracker, T
 /// its RL env builds, every action held for its action repeat).
 pub enum Driver<'a> {
     Expert(ExpertNoise),
-    Policy(&'a mut crate::commands::rl::Policy),
+    Policy(&'a mut crate::rl::Policy),
 }
 
 /// What one episode records while it runs.

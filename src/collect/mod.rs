@@ -151,21 +151,8 @@ struct RunIdentity {
     config: CollectConfig,
 }
 
-/// Runs (or resumes) a collection into `out` and prints its summary.
-pub fn run(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, json: bool) -> Result<CollectSummary> {
-    let summary = collect(cfg, seed, noise, out)?;
-    crate::commands::emit(&summary, json, |s| {
-        let per: Vec<String> = s.kept.iter().map(|(k, n)| format!("{k}: {n} kept, {} dropped", s.dropped[k])).collect();
-        format!(
-            "collected into {} ({}; {} run, {} resumed) in {:.1} s: {:.2} episodes/s, {:.1} frames/s",
-            s.out, per.join("; "), s.episodes_run, s.episodes_resumed, s.seconds, s.episodes_per_s, s.frames_per_s
-        )
-    })?;
-    Ok(summary)
-}
-
 /// Runs (or resumes) a collection into `out`.
-pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -> Result<CollectSummary> {
+pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, report: &dyn crate::io::Report) -> Result<CollectSummary> {
     if cfg.tracker == TrackerKind::Learned {
         let Some(dir) = &cfg.tracker_checkpoint else { bail!("--tracker learned needs --tracker-checkpoint runs/NAME (a train-tracker run)") };
         let run = crate::tracker::TrackerRun::open(dir)?;
@@ -176,7 +163,7 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
     let jobs = plan(cfg, seed)?;
     if cfg.policy == CollectPolicy::Checkpoint {
         let Some(dir) = &cfg.policy_checkpoint else { bail!("--policy checkpoint needs --policy-checkpoint runs/NAME (a train-rl run)") };
-        let run = crate::commands::rl::read_run_config(dir)?;
+        let run = crate::rl::read_run_config(dir)?;
         if let Some(j) = jobs.iter().find(|j| j.task != run.rl.task || j.robot != run.rl.robot) {
             bail!("--policy-checkpoint {}: the policy was trained on {} with {}, but collect plans {} with {} (give --tasks {} --robots {})", dir.display(), run.rl.task, run.rl.robot.name(), j.task, j.robot.name(), run.rl.task, run.rl.robot.name());
         }
@@ -207,7 +194,7 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
     let done: Vec<Option<EpisodeRecord>> = jobs.iter().map(|j| finished(&episodes_dir, j)).collect();
     let todo: Vec<usize> = (0..jobs.len()).filter(|&i| done[i].is_none()).collect();
     let resumed = jobs.len() - todo.len();
-    let bar = crate::commands::progress(jobs.len() as u64, "episodes");
+    let bar = report.bar(jobs.len() as u64, "episodes");
     bar.set_position(resumed as u64);
     let records: Mutex<Vec<Option<EpisodeRecord>>> = Mutex::new(done);
     let next = AtomicUsize::new(0);
@@ -221,7 +208,7 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
             scope.spawn(|| {
                 let mut envs: HashMap<(&'static str, RobotKind), (Env, Renderer, AuthoredLook)> = HashMap::new();
                 let mut learned: Option<LearnedTracker> = None;
-                let mut policy: Option<crate::commands::rl::Policy> = None;
+                let mut policy: Option<crate::rl::Policy> = None;
                 loop {
                     if abort.load(Ordering::Relaxed) {
                         break;
@@ -243,7 +230,7 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path) -
                         }
                         if cfg.policy == CollectPolicy::Checkpoint && policy.is_none() {
                             let dir = cfg.policy_checkpoint.as_ref().expect("checked above");
-                            policy = Some(crate::commands::rl::load_policy(dir, crate::nn::ComputeDevice::Flex, None)?);
+                            policy = Some(crate::rl::load_policy(dir, crate::nn::ComputeDevice::Flex, None)?);
                         }
                         let (env, renderer, look) = envs.get_mut(&(job.task, job.robot)).expect("inserted above");
                         let randomise = cfg.appearance != crate::sim::Appearance::default();

@@ -105,7 +105,7 @@ pub fn collect(cfg: &crate::config::Config, episodes: usize, sizes: &[usize], js
             c.workers = workers;
             c.episodes_per_task = episodes;
             let noise = ExpertNoise { std: cfg.envs.expert_noise_std, offset: cfg.envs.expert_noise_offset };
-            let s = crate::collect::collect(&c, cfg.seed, noise, &dir)?;
+            let s = crate::collect::collect(&c, cfg.seed, noise, &dir, &crate::io::Console)?;
             std::fs::remove_dir_all(&dir).ok();
             rows.push(CollectBenchRow { workers, size, episodes: s.episodes_run, seconds: s.seconds, episodes_per_s: s.episodes_per_s, frames_per_s: s.frames_per_s });
         }

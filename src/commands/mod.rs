@@ -2,6 +2,7 @@
 //! human summary, or one JSON object with `json = true`.
 
 pub mod bench;
+pub mod collect;
 pub mod envs;
 pub mod flow;
 pub mod pipeline;
@@ -11,19 +12,22 @@ pub mod tracker;
 pub mod train;
 
 use anyhow::Result;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use serde::Serialize;
 
 /// A progress bar on stderr (hidden when stderr is not a terminal).
 pub fn progress(len: u64, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{msg:>12} [{bar:30}] {pos}/{len} {per_sec} eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_message(what.to_string());
-    bar
+    crate::io::progress_bar(len, what)
+}
+
+/// How a command reports while it works: `Silent` when it prints JSON
+/// (stdout holds one object), else bars and lines on stderr.
+pub fn report_for(json: bool) -> &'static dyn crate::io::Report {
+    if json {
+        &crate::io::Silent
+    } else {
+        &crate::io::Console
+    }
 }
 
 /// Prints `summary` as JSON, or the human text.

@@ -4,7 +4,6 @@
 //! Every stage resumes, so a killed pipeline started again goes on.
 
 use anyhow::Result;
-use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
 
@@ -13,14 +12,7 @@ use crate::io::write_atomic;
 use crate::nn::ComputeDevice;
 use crate::tasks::ExpertNoise;
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PipelineConfig {
-    /// Training stages of the flow model (as `train-flow --stage`).
-    pub flow_stage: crate::diffusion::Stage,
-    /// Evaluation episodes of the final policy.
-    pub eval_episodes: usize,
-}
+pub use crate::config::PipelineConfig;
 
 pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDevice, json: bool) -> Result<()> {
     let t0 = Instant::now();
@@ -33,12 +25,12 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
 
     eprintln!("[1/4] collect -> {}", dataset.display());
     let t = Instant::now();
-    let collected = crate::collect::run(&cfg.collect, cfg.seed, noise, &dataset, json)?;
+    let collected = super::collect::run(&cfg.collect, cfg.seed, noise, &dataset, json)?;
     times.push(("collect", t.elapsed().as_secs_f64()));
 
     eprintln!("[2/4] train-flow -> {}", flow_dir.display());
     let t = Instant::now();
-    let rows = crate::diffusion::train(&cfg.flow, &dataset, &flow_dir, cfg.pipeline.flow_stage, kind, cfg.seed, json)?;
+    let rows = crate::diffusion::train(&cfg.flow, &dataset, &flow_dir, cfg.pipeline.flow_stage, kind, cfg.seed, super::report_for(json))?;
     super::train::summarise(&rows, &flow_dir, json)?;
     let flow_eval = super::flow::eval(&flow_dir, &dataset, cfg.seed, kind, json)?;
     times.push(("train-flow + eval flow", t.elapsed().as_secs_f64()));

@@ -10,7 +10,7 @@ use std::time::Instant;
 use super::emit;
 use crate::io::write_gif;
 use crate::nn::ComputeDevice;
-use crate::rl::{self, Agent, NoiseConfig, ObsKind, RewardKind, RlConfig, RunConfig};
+use crate::rl::{self, Agent, NoiseConfig, ObsKind, RewardKind, RlConfig};
 use crate::robots::RobotKind;
 
 /// Command-line overrides of the config's `rl` section.
@@ -84,7 +84,7 @@ pub struct TrainSummary {
 }
 
 pub fn train_rl(cfg: &RlConfig, seed: u64, out: &Path, kind: ComputeDevice, json: bool) -> Result<TrainSummary> {
-    let o = rl::train(cfg, seed, out, kind, json)?;
+    let o = rl::train(cfg, seed, out, kind, super::report_for(json))?;
     let last = o.evals.last().map(|e| e.success_rate).unwrap_or(0.0);
     let best = o.evals.iter().map(|e| e.success_rate).fold(0.0, f64::max);
     let s = TrainSummary {
@@ -110,62 +110,7 @@ pub fn train_rl(cfg: &RlConfig, seed: u64, out: &Path, kind: ComputeDevice, json
     Ok(s)
 }
 
-/// A trained policy, its config and its environment.
-pub struct Policy {
-    pub cfg: RunConfig,
-    pub agent: Agent,
-    pub env: rl::FlowEnv,
-    pub chosen: ChosenPolicy,
-}
-
-/// The config a train-rl run was trained with.
-pub fn read_run_config(dir: &Path) -> Result<RunConfig> {
-    let path = dir.join("config.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: not a train-rl run (no config.json)", dir.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not a train-rl config", path.display()))
-}
-
-pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) -> Result<Policy> {
-    let mut cfg = read_run_config(dir)?;
-    if let Some(n) = noise {
-        cfg.rl.noise = n;
-    }
-    let env = rl::make_env(&cfg.rl, kind, cfg.seed)?;
-    let dev = crate::nn::device(kind, cfg.seed)?;
-    let mut agent = Agent::new(rl::agent_config(&cfg.rl, &env, cfg.seed), &dev);
-    let chosen = chosen_policy(dir, &cfg.rl)?;
-    agent.load(&chosen.dir)?;
-    // Networks trained past the seed frames learned on normalised observations.
-    if cfg.rl.obs_norm == rl::ObsNormKind::SeedFrames && env.obs_spec().1.is_none() && agent.obs_norm().is_none() {
-        let frame = match &chosen.best {
-            Some(b) => b.frame,
-            None => std::fs::read_to_string(dir.join("state.json")).ok().and_then(|t| serde_json::from_str::<rl::RlState>(&t).ok()).map(|s| s.frames).unwrap_or(0),
-        };
-        if frame > cfg.rl.seed_frames {
-            bail!("{}: obs_norm.json is missing: the run normalises its observations (rl.obs_norm: seed-frames) and these networks were trained on normalised ones", chosen.dir.display());
-        }
-    }
-    Ok(Policy { cfg, agent, env, chosen })
-}
-
-/// Which networks of a run `eval` uses, and why.
-#[derive(Clone, Debug, Serialize)]
-pub struct ChosenPolicy {
-    pub dir: PathBuf,
-    /// `last`, or `best` with the training evaluation that chose it.
-    pub select: rl::PolicySelect,
-    pub best: Option<rl::BestPolicy>,
-}
-
-/// The run's `best` networks when its config selects them (and they exist), else the last ones.
-pub fn chosen_policy(dir: &Path, cfg: &RlConfig) -> Result<ChosenPolicy> {
-    if cfg.select == rl::PolicySelect::Best {
-        if let Some(b) = rl::BestPolicy::read(dir)? {
-            return Ok(ChosenPolicy { dir: dir.join("best"), select: rl::PolicySelect::Best, best: Some(b) });
-        }
-    }
-    Ok(ChosenPolicy { dir: dir.to_path_buf(), select: rl::PolicySelect::Last, best: None })
-}
+pub use crate::rl::{chosen_policy, load_policy, read_run_config, ChosenPolicy, Policy};
 
 #[derive(Serialize)]
 pub struct EvalRow {

@@ -26,7 +26,7 @@ struct TrainSummary {
 }
 
 pub fn train_tracker(cfg: &TrackerConfig, dataset: &Path, out: &Path, device: ComputeDevice, seed: u64, json: bool) -> Result<()> {
-    let rows = crate::tracker::train(cfg, dataset, out, device, seed, json)?;
+    let rows = crate::tracker::train(cfg, dataset, out, device, seed, super::report_for(json))?;
     let state = TrackerRun::open(out)?.state;
     let last = rows.last();
     let s = TrainSummary {

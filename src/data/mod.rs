@@ -6,8 +6,10 @@ mod episode;
 mod manifest;
 mod reader;
 mod seeds;
+mod split;
 
 pub use episode::{EpisodeArrays, EpisodeRecord};
 pub use manifest::{file_sha256, CameraEntry, EpisodeEntry, Manifest, FORMAT_VERSION};
 pub use reader::{Dataset, FlowSample};
 pub use seeds::episode_seed;
+pub use split::split;

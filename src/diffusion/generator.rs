@@ -41,11 +41,14 @@ impl FlowGenerator {
         let latent_scale = run.state.latent_scale.with_context(|| format!("{}: the flow model has no trained denoiser yet", dir.display()))?;
         let autoencoder = run.load_autoencoder(&device)?;
         let denoiser = run.load_denoiser(&device)?;
-        let filters = crate::data::Manifest::load(Path::new(&run.state.dataset))
-            .ok()
-            .and_then(|m| serde_json::from_value::<crate::collect::CollectConfig>(m.config).ok())
-            .map(|c| c.filters)
-            .unwrap_or_else(|| crate::config::Config::quickstart().collect.filters);
+        // Runs trained before the filters were recorded read them from their dataset.
+        let filters = match run.state.filters.clone() {
+            Some(f) => f,
+            None => crate::data::Manifest::load(Path::new(&run.state.dataset))
+                .ok()
+                .and_then(|m| super::train::dataset_filters(&m))
+                .with_context(|| format!("{}: the run does not record its point filters, and its dataset {} does not give them", dir.display(), run.state.dataset))?,
+        };
         let m = &run.config.model;
         let (ddim_steps, guidance) = (m.ddim_steps, m.guidance);
         Ok(Self { run, autoencoder, denoiser, latent_scale, filters, ddim_steps, guidance, device })

@@ -30,6 +30,7 @@ use std::time::Instant;
 
 use super::{training_frames, Autoencoder, Condition, Denoiser, FlowModelConfig, Scheduler};
 use crate::data::{Dataset, FlowSample};
+use crate::io::Report;
 use crate::nn::{load_module as load, load_optimizer, save_module as save, save_optimizer, with_stable_ids};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -168,6 +169,10 @@ pub struct RunState {
     /// sha256 of the dataset's `manifest.json`: a resume on another dataset is refused.
     #[serde(default)]
     pub dataset_sha256: Option<String>,
+    /// The point filters the dataset was collected with (generated flows
+    /// are filtered the same way).
+    #[serde(default)]
+    pub filters: Option<crate::flow::FilterConfig>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -179,13 +184,8 @@ pub struct MetricRow {
     pub steps_per_s: f64,
 }
 
-/// The episodes of a dataset split into training and held-out ones.
-pub fn split(n: usize, holdout_every: usize) -> (Vec<usize>, Vec<usize>) {
-    if holdout_every < 2 || n < 2 {
-        return ((0..n).collect(), vec![]);
-    }
-    (0..n).partition(|i| (i % holdout_every) != holdout_every - 1)
-}
+pub use crate::data::split;
+
 
 pub struct Run {
     pub dir: PathBuf,
@@ -322,7 +322,7 @@ impl LatentCache {
 }
 
 /// Trains `stage` (and the stages before it that `all`/`joint` imply) into `dir`.
-pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, device_kind: crate::nn::ComputeDevice, seed: u64, json: bool) -> Result<Vec<MetricRow>> {
+pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, device_kind: crate::nn::ComputeDevice, seed: u64, report: &dyn Report) -> Result<Vec<MetricRow>> {
     cfg.validate()?;
     let ds = Dataset::open(dataset)?;
     if ds.is_empty() {
@@ -361,6 +361,7 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
             val_episodes,
             dataset: dataset.display().to_string(),
             dataset_sha256: Some(dataset_sha256),
+            filters: dataset_filters(&ds.manifest),
             ..Default::default()
         }
     };
@@ -386,7 +387,7 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
             Some((cur, step)) if cur == s => step,
             _ => 0,
         };
-        let ctx = StageRun { cfg, dir, s, data: &train_data, val: &val_data, device: &device, seed, json };
+        let ctx = StageRun { cfg, dir, s, data: &train_data, val: &val_data, device: &device, seed, report };
         match s {
             Stage::Vae | Stage::Decoder => ctx.autoencoder(&mut state, start_step, &mut rows)?,
             _ => ctx.denoiser(&mut state, start_step, &mut rows)?,
@@ -397,6 +398,11 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
     }
     write_metrics(&metrics_path, &rows)?;
     Ok(rows)
+}
+
+/// The `filters` section of the collect config a dataset records.
+pub fn dataset_filters(m: &crate::data::Manifest) -> Option<crate::flow::FilterConfig> {
+    m.config.get("filters").and_then(|f| serde_json::from_value(f.clone()).ok())
 }
 
 /// Fails, naming the file, when the weights a finished stage wrote do not load.
@@ -416,7 +422,7 @@ struct StageRun<'a> {
     val: &'a Data,
     device: &'a Device,
     seed: u64,
-    json: bool,
+    report: &'a dyn Report,
 }
 
 fn write_state(dir: &Path, state: &RunState) -> Result<()> {
@@ -481,7 +487,7 @@ impl StageRun<'_> {
         if step.done % self.cfg.val_every == 0 || last {
             let steps_per_s = (step.done - step.start) as f64 / step.t0.elapsed().as_secs_f64();
             rows.push(MetricRow { stage: self.s, step: step.done, loss: step.loss, val_loss: validate(), steps_per_s });
-            self.report(rows.last().unwrap());
+            self.report(bar, rows.last().unwrap());
         }
         if step.done % self.cfg.checkpoint_every == 0 || last {
             // Weights, moments, rows and step land together (`io::Commit`).
@@ -499,7 +505,7 @@ impl StageRun<'_> {
     }
 
     fn bar(&self, steps: usize, start: usize) -> indicatif::ProgressBar {
-        let bar = crate::commands::progress(steps as u64, self.s.name());
+        let bar = self.report.bar(steps as u64, self.s.name());
         bar.set_position(start as u64);
         bar
     }
@@ -570,10 +576,9 @@ impl StageRun<'_> {
         Some(scalar((recon - x).powi_scalar(2).mean()))
     }
 
-    fn report(&self, r: &MetricRow) {
-        if !self.json {
-            tracing::info!(stage = r.stage.name(), step = r.step, loss = r.loss, val = ?r.val_loss, "train-flow");
-        }
+    fn report(&self, bar: &indicatif::ProgressBar, r: &MetricRow) {
+        let val = r.val_loss.map_or("-".into(), |v| format!("{v:.4}"));
+        self.report.line(bar, &format!("{} step {}: loss {:.4}, held-out loss {val}", r.stage.name(), r.step, r.loss));
     }
 
     fn denoiser(&self, state: &mut RunState, start: usize, rows: &mut Vec<MetricRow>) -> Result<()> {

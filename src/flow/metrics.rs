@@ -21,7 +21,7 @@ pub fn centroid(points: &[[f64; 2]]) -> [f64; 2] {
     points.iter().fold([0.0; 2], |c, p| [c[0] + p[0] / n, c[1] + p[1] / n])
 }
 
-/// The delta-flow of a point set (TASKS.md), from its first positions to
+/// The delta-flow of a point set (docs/design/tasks.md), from its first positions to
 /// its current ones: centroid translation c(k) - c(0), and rotation
 /// mean_i cross(P_i(k) - c(k), P_i(0) - c(0)) (pixels squared).
 pub fn delta_flow_points(first: &[[f64; 2]], now: &[[f64; 2]]) -> ([f64; 2], f64) {
@@ -37,7 +37,7 @@ pub fn positions(flow: &Flow, points: &[usize], k: usize) -> Vec<[f64; 2]> {
     points.iter().map(|&p| { let (u, v, _) = flow.at(k, p); [u as f64, v as f64] }).collect()
 }
 
-/// The delta-flow of points at frame k (TASKS.md): centroid translation
+/// The delta-flow of points at frame k (docs/design/tasks.md): centroid translation
 /// c(k) - c(0) and rotation mean_i cross(P_i(k) - c(k), P_i(0) - c(0)).
 pub fn delta_flow(flow: &Flow, points: &[usize], k: usize) -> ([f64; 2], f64) {
     delta_flow_points(&positions(flow, points, 0), &positions(flow, points, k))

@@ -14,4 +14,4 @@ pub use draw::{draw_tracks, time_colour};
 pub use filters::{moving_mask, sample_points, segment_mask, FilterConfig, SegmentRule};
 pub use grid::grid_in_box;
 pub use metrics::{apply_displacement, centroid, delta_flow, delta_flow_points, flow_errors, mean_displacement, positions, zero_motion, FlowErrors};
-pub use tensor::{resample_indices, Flow};
+pub use tensor::{resample_indices, Flow, TrackPoint};

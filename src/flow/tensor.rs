@@ -1,7 +1,13 @@
 //! The flow tensor F in R^{3 x T x H x W}: channel 0 is u, 1 is v (pixels),
 //! 2 is visibility (0 or 1), for an H x W grid of points at T frames.
 
-use crate::tracker::TrackPoint;
+/// One point in one frame: pixel position and visibility (what a tracker reports).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct TrackPoint {
+    pub u: f32,
+    pub v: f32,
+    pub visible: bool,
+}
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Flow {

@@ -1,4 +1,4 @@
-//! Files: atomic writes, multi-file checkpoints, metric CSV tables, numpy `.npy`/`.npz` arrays, animated GIFs.
+//! Files and reporting: atomic writes, multi-file checkpoints, metric CSV tables, numpy `.npy`/`.npz` arrays, animated GIFs.
 
 mod atomic;
 mod commit;
@@ -7,6 +7,7 @@ mod gif;
 mod json;
 mod npz;
 mod plot;
+mod report;
 
 pub use atomic::{write_atomic, AtomicFile};
 pub use commit::{recover, Commit};
@@ -14,4 +15,5 @@ pub use csv::{read_csv, write_csv};
 pub use gif::write_gif;
 pub use json::read_json;
 pub use plot::{line_plot_png, line_plot_png_fixed};
+pub use report::{progress_bar, Console, Report, Silent};
 pub use npz::{read_npy_f64, write_npy_f64, Npz, NpzReader};

@@ -124,7 +124,7 @@ pub enum PolicySelect {
     Best,
 }
 
-/// The constants of the phase reward (TASKS.md).
+/// The constants of the phase reward (docs/design/tasks.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RewardConfig {

@@ -223,7 +223,7 @@ impl FlowEnv {
         let f = Rc::new(EpisodeFlow { tracks, queries });
         // Keep flows that come back: the fixed training starts and the evaluation starts
         // (with fresh starts every episode, a training flow is never needed again).
-        if self.cfg.train_starts > 0 || seed >= super::train::EVAL_SEED_BASE {
+        if self.cfg.train_starts > 0 || seed >= super::seeds::EVAL_SEED_BASE {
             self.cache.insert(seed, f.clone());
         }
         Ok(Some(f))

@@ -10,8 +10,10 @@ mod flow_env;
 mod networks;
 mod noise;
 mod obs_norm;
+mod policy;
 mod replay;
 mod reward;
+mod seeds;
 mod train;
 
 pub use agent::{random_shift, Agent, AgentConfig, UpdateMetrics};
@@ -22,4 +24,6 @@ pub use noise::{perturb, PAPER_SETTINGS};
 pub use obs_norm::ObsNorm;
 pub use replay::{Batch, Episode, Obs, Replay};
 pub use reward::{r_delta, reward, DeltaFlow, RewardTerms};
-pub use train::{agent_config, evaluate, make_env, step_and_update, train, train_seed, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EvalStarts, EVAL_SEED_BASE, SELECT_SEED_BASE};
+pub use policy::{chosen_policy, load_policy, read_run_config, ChosenPolicy, Policy};
+pub use seeds::{train_seed, EVAL_SEED_BASE, SELECT_SEED_BASE};
+pub use train::{agent_config, evaluate, make_env, step_and_update, train, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EvalStarts};

@@ -1,4 +1,4 @@
-//! DrQ-v2's networks (REFERENCES.md): the conv encoder of pixel
+//! DrQ-v2's networks (Yarats et al. 2021): the conv encoder of pixel
 //! observations, the deterministic actor and the twin critic, each with a
 //! Linear -> LayerNorm -> Tanh trunk; orthogonal weights, zero biases.
 //! Vector observations (flow, keypoints, state) skip the encoder. The

@@ -1,4 +1,4 @@
-//! The phase reward of TASKS.md, with the delta-flow term of GenFlowRL.
+//! The phase reward (docs/design/tasks.md), with the delta-flow term of GenFlowRL.
 //!
 //! | phase | reward |
 //! |---|---|

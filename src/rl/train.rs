@@ -18,6 +18,7 @@ use std::rc::Rc;
 use std::time::Instant;
 
 use super::agent::{Agent, AgentConfig, UpdateMetrics};
+use super::seeds::{train_seed, EVAL_SEED_BASE, FRESH_SEED_BASE, SELECT_SEED_BASE};
 use super::config::{ObsNormKind, RlConfig};
 use super::obs_norm::ObsNorm;
 use super::curriculum::draw_share;
@@ -25,15 +26,8 @@ use super::flow_env::{FlowEnv, StepOut};
 use super::replay::{Batch, Episode, Replay};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
-use crate::io::{line_plot_png, line_plot_png_fixed, read_csv, recover, write_atomic, write_csv, Commit};
+use crate::io::{line_plot_png, line_plot_png_fixed, read_csv, recover, write_atomic, write_csv, Commit, Report};
 use crate::nn::{device, ComputeDevice};
-
-/// Reset seeds of `eval`'s held-out episodes start here (training starts use 0..).
-pub const EVAL_SEED_BASE: u64 = 1_000_000;
-/// Reset seeds of the evaluations during training (which pick the `best`
-/// policy) start here: starts of their own, so that `eval`'s figure stays
-/// unbiased by the choice.
-pub const SELECT_SEED_BASE: u64 = 2_000_000;
 
 /// Which starts `eval` runs a policy from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, clap::ValueEnum)]
@@ -57,9 +51,6 @@ impl EvalStarts {
         }
     }
 }
-
-/// Reset seeds of training episodes with fresh starts (`train_starts: 0`).
-const FRESH_SEED_BASE: u64 = 100_000;
 
 /// The evaluation during training that chose the `best` policy
 /// (`best/best.json` beside its networks).
@@ -133,14 +124,6 @@ pub struct EvalRow {
 pub struct RunConfig {
     pub seed: u64,
     pub rl: RlConfig,
-}
-
-/// The reset seed of training episode `episode`.
-pub fn train_seed(cfg: &RlConfig, seed: u64, episode: usize) -> u64 {
-    if cfg.train_starts == 0 {
-        return FRESH_SEED_BASE + episode as u64;
-    }
-    ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9).wrapping_add(episode as u64)).random_range(0..cfg.train_starts as u64)
 }
 
 /// The environment, flow model included, for a run's config.
@@ -224,7 +207,7 @@ pub struct TrainOutcome {
     pub dir: PathBuf,
 }
 
-pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: bool) -> Result<TrainOutcome> {
+pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report: &dyn Report) -> Result<TrainOutcome> {
     cfg.validate()?;
     let run_cfg = RunConfig { seed, rl: cfg.clone() };
     let cfg_path = dir.join("config.json");
@@ -269,10 +252,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
         return Ok(TrainOutcome { state, evals, dir: dir.to_path_buf() });
     }
 
-    let bar = crate::commands::progress(cfg.frames as u64, "train-rl");
-    if json {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
+    let bar = report.bar(cfg.frames as u64, "train-rl");
     bar.set_position(state.frames as u64);
     let t0 = Instant::now();
     let seconds0 = state.seconds;
@@ -367,10 +347,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, json: b
                 new_best = true;
             }
             next_eval = (state.frames / cfg.eval_every + 1) * cfg.eval_every;
-            if !json {
-                let line = format!("frame {:>7}: eval success {:.0}% over {} episodes, mean return {:.2} ({:.0} frames/s)", state.frames, 100.0 * rate, cfg.eval_episodes, ret, fps);
-                if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
-            }
+            report.line(&bar, &format!("frame {:>7}: eval success {:.0}% over {} episodes, mean return {:.2} ({:.0} frames/s)", state.frames, 100.0 * rate, cfg.eval_episodes, ret, fps));
         }
         // A new best policy is written with a checkpoint of its own, so that
         // what is on disk always belongs to one moment of the run.

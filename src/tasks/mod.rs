@@ -86,7 +86,7 @@ impl Init {
     }
 }
 
-/// Signals the phase reward reads (TASKS.md): distance from the gripper
+/// Signals the phase reward reads (docs/design/tasks.md): distance from the gripper
 /// to the grasp or contact point, whether the sub-goal (grasp or contact)
 /// holds, and whether the task is complete.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]

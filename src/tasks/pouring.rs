@@ -1,5 +1,5 @@
 //! Pouring (Im2Flow2Act): pour water from the mug to the blue bowl.
-//! Ranges: mug x in [0.50, 0.64] (TASKS.md gives y only; x is genflow's
+//! Ranges: mug x in [0.50, 0.64] (the task definition gives y only; x is genflow's
 //! choice, inside pick-n-place's mug range), y in [-0.10, 0.12]; bowl x in
 //! [0.42, 0.65], y in [0.15, 0.32]; the two at least 0.2 m apart (xy).
 //!
@@ -7,7 +7,7 @@
 //! the bowl when its centre is inside the bowl's inner radius and below
 //! its rim ([`WaterGauge`]).
 //!
-//! Success: TASKS.md's condition, the mug over the bowl (|dx| < 0.07) and
+//! Success: the task definition's condition (docs/design/tasks.md), the mug over the bowl (|dx| < 0.07) and
 //! tilted beyond pi/3 (the angle between the mug's axis and the vertical),
 //! and, genflow's addition, at least half the water in the bowl: the tilt
 //! alone would end an episode the moment the mug passes pi/3, before any

@@ -24,13 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::sim::{Camera, Frame, Segmentation, World};
 
-/// One point in one frame: pixel position and visibility.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct TrackPoint {
-    pub u: f32,
-    pub v: f32,
-    pub visible: bool,
-}
+pub use crate::flow::TrackPoint;
 
 /// What a tracker may look at in one step: the rendered frame (RGB and
 /// depth), the first frame's segmentation when there is one, the camera,

@@ -215,7 +215,7 @@ fn write_rows(path: &Path, rows: &[TrackerRow]) -> Result<()> {
 
 /// Trains a tracker on `dataset` into `dir` (resuming when it holds a run
 /// of the same config). Returns the metric rows.
-pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate::nn::ComputeDevice, seed: u64, quiet: bool) -> Result<Vec<TrackerRow>> {
+pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate::nn::ComputeDevice, seed: u64, report: &dyn crate::io::Report) -> Result<Vec<TrackerRow>> {
     cfg.validate()?;
     let ds = Dataset::open(dataset)?;
     if ds.is_empty() {
@@ -243,7 +243,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
         }
         s
     } else {
-        let (train_episodes, val_episodes) = crate::diffusion::split(ds.len(), cfg.holdout_every);
+        let (train_episodes, val_episodes) = crate::data::split(ds.len(), cfg.holdout_every);
         TrackerState { step: 0, size: ds.manifest.size, dataset: dataset.display().to_string(), train_episodes, val_episodes, seconds: 0.0, recent_losses: vec![], dataset_sha256: Some(dataset_sha256.clone()) }
     };
     let load = |ids: &[usize]| ids.iter().map(|&i| load_episode(&ds, i)).collect::<Result<Vec<TrackingEpisode>>>();
@@ -273,7 +273,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     }
     let metrics_path = dir.join("metrics.csv");
     let mut rows: Vec<TrackerRow> = crate::io::read_csv::<TrackerRow>(&metrics_path).into_iter().filter(|r| r.step <= state.step).collect();
-    let bar = crate::commands::progress(cfg.steps as u64, "tracker");
+    let bar = report.bar(cfg.steps as u64, "tracker");
     bar.set_position(state.step as u64);
     let (t0, start, seconds0) = (Instant::now(), state.step, state.seconds);
     let mut recent = std::mem::take(&mut state.recent_losses);
@@ -304,10 +304,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
             let mean = recent.iter().sum::<f64>() / recent.len().max(1) as f64;
             recent.clear();
             let row = TrackerRow { step: done, loss: mean, val_epe: v.map(|x| x.0), val_vis: v.map(|x| x.1), steps_per_s: (done - start) as f64 / t0.elapsed().as_secs_f64() };
-            if !quiet {
-                tracing::info!(step = done, loss = mean, val_epe = ?row.val_epe, val_vis = ?row.val_vis, "train-tracker");
-                bar.suspend(|| eprintln!("step {done}: loss {mean:.4}, held-out end-point error {} px, visibility {} %", row.val_epe.map_or("-".into(), |x| format!("{x:.2}")), row.val_vis.map_or("-".into(), |x| format!("{x:.1}"))));
-            }
+            report.line(&bar, &format!("step {done}: loss {mean:.4}, held-out end-point error {} px, visibility {} %", row.val_epe.map_or("-".into(), |x| format!("{x:.2}")), row.val_vis.map_or("-".into(), |x| format!("{x:.1}"))));
             rows.push(row);
         }
         if done % cfg.checkpoint_every == 0 || last {

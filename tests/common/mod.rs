@@ -4,6 +4,7 @@ use std::path::Path;
 
 /// The tensors of a SafeTensors file by name, as raw bytes (the header's
 /// metadata left out).
+#[allow(dead_code)]
 pub fn tensors(path: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
     let bytes = std::fs::read(path).unwrap();
     let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
