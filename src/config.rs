@@ -59,11 +59,45 @@ impl Config {
 
     /// Loads `path`, or the embedded quickstart config when `None`.
     pub fn load(path: Option<&Path>) -> Result<Self> {
-        let Some(path) = path else { return Ok(Self::quickstart()) };
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config file {}", path.display()))?;
-        let cfg: Self = parse_yaml(&text, &path.display().to_string())?;
-        cfg.validate().with_context(|| format!("invalid config {}", path.display()))?;
+        Self::load_with(path, &[])
+    }
+
+    /// Loads `path` (or the embedded quickstart config) with `key.path=value`
+    /// overrides applied in order (the command line's `--set`), then
+    /// validates the result.
+    pub fn load_with(path: Option<&Path>, sets: &[String]) -> Result<Self> {
+        let (mut cfg, name) = match path {
+            None => (Self::quickstart(), "the embedded quickstart config".to_string()),
+            Some(path) => {
+                let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config file {}", path.display()))?;
+                (parse_yaml(&text, &path.display().to_string())?, path.display().to_string())
+            }
+        };
+        for set in sets {
+            cfg = cfg.with_set(set)?;
+        }
+        cfg.validate().with_context(|| format!("invalid config {name}{}", if sets.is_empty() { String::new() } else { format!(" with --set {}", sets.join(" --set ")) }))?;
         Ok(cfg)
+    }
+
+    /// This config with one `key.path=value` override: the key must exist
+    /// (`rl.frames`, `collect.robots`, ...), the value is read as YAML
+    /// (`0.5`, `true`, `[sphere, ur5]`, `ur5`) and must fit the key's type.
+    pub fn with_set(&self, set: &str) -> Result<Self> {
+        let (key, text) = set.split_once('=').ok_or_else(|| anyhow!("--set {set}: expected key.path=value (e.g. rl.frames=20000)"))?;
+        let mut tree = serde_json::to_value(self)?;
+        let mut node = &mut tree;
+        for (i, part) in key.split('.').enumerate() {
+            let here = key.split('.').take(i).collect::<Vec<_>>().join(".");
+            let section = node.as_object_mut().ok_or_else(|| anyhow!("--set {key}: {here} is a value, not a section"))?;
+            if !section.contains_key(part) {
+                let known: Vec<&str> = section.keys().map(String::as_str).collect();
+                return Err(anyhow!("--set {key}: no key '{part}' in {} (known: {})", if here.is_empty() { "the config" } else { &here }, known.join(", ")));
+            }
+            node = section.get_mut(part).expect("checked");
+        }
+        *node = parse_yaml::<serde_json::Value>(text, &format!("--set {key}"))?;
+        serde_json::from_value(tree).map_err(|e| anyhow!("--set {key}={text}: {e}"))
     }
 
     fn validate(&self) -> Result<()> {

@@ -26,6 +26,18 @@ struct Common {
     /// Print the summary as one JSON object.
     #[arg(long, global = true)]
     json: bool,
+    /// Override one config key, e.g. `--set rl.frames=20000` or
+    /// `--set collect.robots=[sphere,ur5]` (repeatable; applied to the
+    /// config file in order, before the command's own flags).
+    #[arg(long = "set", global = true, value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+}
+
+impl Common {
+    /// The config file (or the embedded quickstart one) with the `--set` overrides.
+    fn load(&self) -> Result<Config> {
+        Config::load_with(self.config.as_deref(), &self.sets)
+    }
 }
 
 #[derive(Subcommand)]
@@ -436,7 +448,7 @@ fn noise(cfg: &Config) -> ExpertNoise {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Envs { command, common } => {
-            let cfg = Config::load(common.config.as_deref())?;
+            let cfg = common.load()?;
             match command {
                 EnvsCommand::List => commands::envs::list(common.json),
                 EnvsCommand::Inspect { mjcf } => commands::envs::inspect(&mjcf, common.json),
@@ -456,7 +468,7 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Collect { tasks, robots, episodes_per_task, size, workers, out, seed, keep, tracker, tracker_checkpoint, policy, policy_checkpoint, common } => {
-            let mut cfg = Config::load(common.config.as_deref())?;
+            let mut cfg = common.load()?;
             let c = &mut cfg.collect;
             if let Some(t) = tasks {
                 c.tasks = t;
@@ -501,12 +513,12 @@ fn run(cli: Cli) -> Result<()> {
             commands::collect::run(&cfg.collect, seed.unwrap_or(cfg.seed), noise(&cfg), &out, common.json).map(|_| ())
         }
         Command::TrainFlow { dataset, out, stage, device, seed, common } => {
-            let cfg = Config::load(common.config.as_deref())?;
+            let cfg = common.load()?;
             let rows = genflow::diffusion::train(&cfg.flow, &dataset, &out, stage, device, seed.unwrap_or(cfg.seed), commands::report_for(common.json))?;
             commands::train::summarise(&rows, &out, common.json)
         }
         Command::Generate { checkpoint, env, image, text, keypoints, out, device, common } => {
-            let cfg = Config::load(common.config.as_deref())?;
+            let cfg = common.load()?;
             let r = resolve(&cfg, &env);
             let source = match (&image, &text) {
                 (Some(image), Some(text)) => commands::flow::Source::Files { image, text, keypoints: keypoints.as_deref() },
@@ -515,7 +527,7 @@ fn run(cli: Cli) -> Result<()> {
             commands::flow::generate(&checkpoint, source, r.seed, &out, device, common.json)
         }
         Command::TrainTracker { dataset, out, seed, device, common } => {
-            let cfg = Config::load(common.config.as_deref())?;
+            let cfg = common.load()?;
             commands::tracker::train_tracker(&cfg.tracker, &dataset, &out, device, seed.unwrap_or(cfg.seed), common.json)
         }
         Command::Track { checkpoint, video, queries, out, online, stride, device, common } => {
@@ -533,25 +545,25 @@ fn run(cli: Cli) -> Result<()> {
             commands::rl::eval_policy(&checkpoint, episodes, noise, sweep.is_some(), starts, device, common.json).map(|_| ())
         }
         Command::TrainRl { rl, out, seed, device, common } => {
-            let cfg = Config::load(common.config.as_deref())?;
+            let cfg = common.load()?;
             let mut r = cfg.rl.clone();
             rl.overrides().apply(&mut r)?;
             commands::rl::train_rl(&r, seed.unwrap_or(cfg.seed), &out, device, common.json).map(|_| ())
         }
         Command::Pipeline { out, device, common } => {
-            let cfg = Config::load(common.config.as_deref())?;
+            let cfg = common.load()?;
             commands::pipeline::run(&cfg, common.config.as_deref(), &out, device, common.json)
         }
         Command::Render { dataset: Some(dataset), episode, out, common, .. } => {
             commands::render::dataset_episode(&dataset, episode.unwrap_or(0), &out, common.json)
         }
         Command::Render { env, out, size, common, .. } => {
-            let cfg = Config::load(common.config.as_deref())?;
+            let cfg = common.load()?;
             let r = resolve(&cfg, &env);
             commands::render::render(&r.task, r.robot, r.seed, size.unwrap_or(cfg.envs.size), noise(&cfg), &out, common.json)
         }
         Command::Bench { command, common } => {
-            let cfg = Config::load(common.config.as_deref())?;
+            let cfg = common.load()?;
             match command {
                 BenchCommand::Sim { env, seconds } => {
                     let r = resolve(&cfg, &env);

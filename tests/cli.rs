@@ -305,3 +305,20 @@ fn a_zero_flow_batch_is_refused_by_key() {
     assert!(err.contains("flow.vae.batch") && err.contains("at least 1"), "{err}");
     assert!(!out.exists(), "nothing written for a refused config");
 }
+
+/// `--set key.path=value` overrides any config key, and refuses keys that
+/// do not exist and values of the wrong type, by name.
+#[test]
+fn set_overrides_any_config_key_by_path() {
+    let out = ok(&["envs", "check", "--robot", "sphere", "--episodes", "1", "--set", "envs.task=opening", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["task"], "opening", "{out}");
+    let err = fails(&["envs", "check", "--episodes", "1", "--set", "rl.framez=3"]);
+    assert!(err.contains("rl.framez") && err.contains("no key 'framez'") && err.contains("frames"), "{err}");
+    let err = fails(&["envs", "check", "--episodes", "1", "--set", "rl.frames=abc"]);
+    assert!(err.contains("rl.frames=abc") && err.contains("expected usize"), "{err}");
+    let err = fails(&["envs", "check", "--episodes", "1", "--set", "rl.frames=0"]);
+    assert!(err.contains("rl.frames") && err.contains("at least 1"), "validated after the override: {err}");
+    let err = fails(&["envs", "check", "--episodes", "1", "--set", "rl.frames"]);
+    assert!(err.contains("key.path=value"), "{err}");
+}

@@ -12,4 +12,4 @@ pub use episode::{EpisodeArrays, EpisodeRecord};
 pub use manifest::{file_sha256, CameraEntry, EpisodeEntry, Manifest, FORMAT_VERSION};
 pub use reader::{Dataset, FlowSample};
 pub use seeds::episode_seed;
-pub use split::split;
+pub use split::{split, TrainedOn};

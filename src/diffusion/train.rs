@@ -342,13 +342,8 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
         }
         let text = std::fs::read_to_string(&state_path).with_context(|| format!("cannot read {}", state_path.display()))?;
         let s: RunState = serde_json::from_str(&text).with_context(|| format!("{}: not a train-flow state", state_path.display()))?;
-        let other = match &s.dataset_sha256 {
-            Some(h) => h != &dataset_sha256,
-            None => s.train_episodes.iter().chain(&s.val_episodes).any(|&e| e >= ds.len()),
-        };
-        if other {
-            bail!("{} was trained on the dataset {}, not on {}; train into a new --out folder", dir.display(), s.dataset, dataset.display());
-        }
+        let trained = crate::data::TrainedOn { path: &s.dataset, sha256: s.dataset_sha256.as_deref(), episodes: s.train_episodes.iter().chain(&s.val_episodes).copied().max() };
+        trained.ensure_same(dir, dataset, &dataset_sha256, ds.len())?;
         s
     } else {
         let (train_episodes, val_episodes) = split(ds.len(), cfg.holdout_every);
@@ -374,7 +369,7 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
         crate::io::write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
     }
     let metrics_path = dir.join("metrics.csv");
-    let mut rows = crate::io::read_csv::<MetricRow>(&metrics_path);
+    let mut rows = crate::io::read_csv::<MetricRow>(&metrics_path)?;
     let device = crate::nn::device(device_kind, seed)?;
     for s in stage.plan() {
         if state.completed.contains(&s) {

@@ -236,8 +236,8 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     let mut agent = Agent::new(agent_config(cfg, &env, seed), &dev);
     let (obs_dim, pixels) = env.obs_spec();
     let mut replay = Replay::new(obs_dim, pixels.is_some(), env.action_dim(), cfg.replay_capacity);
-    let mut rows: Vec<EpisodeRow> = read_csv(&dir.join("train.csv"));
-    let mut evals: Vec<EvalRow> = read_csv(&dir.join("eval.csv"));
+    let mut rows: Vec<EpisodeRow> = read_csv(&dir.join("train.csv"))?;
+    let mut evals: Vec<EvalRow> = read_csv(&dir.join("eval.csv"))?;
     if state.frames > 0 {
         agent.load(dir).context("the checkpoint to resume from")?;
         agent.load_optimizers(dir).context("the checkpoint to resume from")?;

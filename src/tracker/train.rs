@@ -234,13 +234,8 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
         let state_path = dir.join("state.json");
         let text = std::fs::read_to_string(&state_path).with_context(|| format!("cannot read {}", state_path.display()))?;
         let s: TrackerState = serde_json::from_str(&text).with_context(|| format!("{}: not a train-tracker state", state_path.display()))?;
-        let other = match &s.dataset_sha256 {
-            Some(h) => h != &dataset_sha256,
-            None => s.train_episodes.iter().chain(&s.val_episodes).any(|&e| e >= ds.len()),
-        };
-        if other {
-            bail!("{} was trained on the dataset {}, not on {}; train into a new --out folder", dir.display(), s.dataset, dataset.display());
-        }
+        let trained = crate::data::TrainedOn { path: &s.dataset, sha256: s.dataset_sha256.as_deref(), episodes: s.train_episodes.iter().chain(&s.val_episodes).copied().max() };
+        trained.ensure_same(dir, dataset, &dataset_sha256, ds.len())?;
         s
     } else {
         let (train_episodes, val_episodes) = crate::data::split(ds.len(), cfg.holdout_every);
@@ -272,7 +267,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
         opt = load_optimizer(opt, &dir.join(OPTIMIZER_FILE)).context("the tracker to continue from")?;
     }
     let metrics_path = dir.join("metrics.csv");
-    let mut rows: Vec<TrackerRow> = crate::io::read_csv::<TrackerRow>(&metrics_path).into_iter().filter(|r| r.step <= state.step).collect();
+    let mut rows: Vec<TrackerRow> = crate::io::read_csv::<TrackerRow>(&metrics_path)?.into_iter().filter(|r| r.step <= state.step).collect();
     let bar = report.bar(cfg.steps as u64, "tracker");
     bar.set_position(state.step as u64);
     let (t0, start, seconds0) = (Instant::now(), state.step, state.seconds);
