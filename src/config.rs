@@ -153,6 +153,7 @@ impl Config {
         if !(16..=640).contains(&c.size) {
             return Err(anyhow!("collect.size: expected 16..=640 pixels, got {}", c.size));
         }
+        c.render.validate("collect.render").map_err(|e| anyhow!(e))?;
         if !(c.filters.moving_threshold_480 >= 0.0 && c.filters.area_threshold_480 > 0.0) {
             return Err(anyhow!("collect.filters: thresholds must be non-negative (area positive)"));
         }

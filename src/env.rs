@@ -206,6 +206,11 @@ impl Env {
         Ok(Renderer::new(&self.world, size, size)?)
     }
 
+    /// A renderer for this scene at `size` x `size` pixels drawing at `quality`.
+    pub fn renderer_with(&self, size: usize, quality: crate::sim::RenderQuality) -> Result<Renderer> {
+        Ok(Renderer::with_quality(&self.world, size, size, quality)?)
+    }
+
     pub fn render(&mut self, renderer: &mut Renderer, with_depth: bool) -> Result<Frame> {
         Ok(renderer.render(&mut self.world, self.camera, with_depth)?)
     }

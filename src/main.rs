@@ -567,7 +567,7 @@ fn run(cli: Cli) -> Result<()> {
             match command {
                 BenchCommand::Sim { env, seconds } => {
                     let r = resolve(&cfg, &env);
-                    commands::bench::sim(&r.task, r.robot, seconds, common.json).map(|_| ())
+                    commands::bench::sim(&r.task, r.robot, seconds, cfg.collect.render, common.json).map(|_| ())
                 }
                 BenchCommand::Flow { steps, paper } => commands::bench::flow(steps, paper, common.json).map(|_| ()),
                 BenchCommand::Rl { seconds, flow_checkpoint } => {

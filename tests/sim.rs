@@ -181,3 +181,30 @@ fn includes_resolve_relative_to_the_file() {
     assert!(e.to_string().contains("nope"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `RenderQuality`: the default draws the model's own pictures, byte for
+/// byte; a smaller shadow map without multisampling changes them only a
+/// little (the figure is in docs/results/rendering.md), and the world's
+/// model keeps its own settings.
+#[test]
+fn render_quality_defaults_to_the_authored_pictures_and_stays_close_when_lowered() {
+    use genflow::env::Env;
+    use genflow::robots::RobotKind;
+    use genflow::sim::RenderQuality;
+    let mut env = Env::new("assembly", RobotKind::Sawyer).unwrap();
+    env.reset(3).unwrap();
+    let authored = env.render(&mut env.renderer(128).unwrap(), false).unwrap();
+    let default = env.render(&mut env.renderer_with(128, RenderQuality::default()).unwrap(), false).unwrap();
+    assert_eq!(authored.rgb, default.rgb, "the default quality is the model's own");
+    let fast = RenderQuality { shadow_size: Some(1024), samples: Some(0), reflections: false };
+    let lowered = env.render(&mut env.renderer_with(128, fast).unwrap(), false).unwrap();
+    let diff: Vec<f64> = authored.rgb.iter().zip(&lowered.rgb).map(|(&a, &b)| (a as f64 - b as f64).abs()).collect();
+    let mean = diff.iter().sum::<f64>() / diff.len() as f64;
+    let changed = diff.iter().filter(|&&d| d > 16.0).count() as f64 / diff.len() as f64;
+    eprintln!("assembly 128 px, shadow 1024 / no multisampling / no reflections: mean |diff| {mean:.2} levels, {:.1}% of values off by more than 16", 100.0 * changed);
+    assert!(mean > 0.0, "the lowered settings took effect");
+    assert!(mean < 4.0 && changed < 0.05, "mean |diff| {mean:.2}, {:.1}% changed by > 16", 100.0 * changed);
+    assert_eq!(env.world().model().ffi().vis.quality.shadowsize, 4096, "the world's model keeps its shadow map");
+    // Out-of-range values are refused by key.
+    assert!(RenderQuality { shadow_size: Some(0), ..fast }.validate("collect.render").unwrap_err().contains("collect.render.shadow_size"));
+}

@@ -85,6 +85,9 @@ pub struct CollectConfig {
     pub appearance: crate::sim::Appearance,
     /// Render shadows (realistic light; about half the software render speed).
     pub shadows: bool,
+    /// Shadow map size, multisamples and reflections (default: the scene's own).
+    #[serde(default)]
+    pub render: crate::sim::RenderQuality,
 }
 
 /// One planned episode.
@@ -219,7 +222,7 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, r
                     let result = (|| -> Result<EpisodeRecord> {
                         if !envs.contains_key(&(job.task, job.robot)) {
                             let env = Env::new(job.task, job.robot)?;
-                            let mut renderer = env.renderer(cfg.size)?;
+                            let mut renderer = env.renderer_with(cfg.size, cfg.render)?;
                             renderer.set_shadows(cfg.shadows);
                             let look = AuthoredLook::of(env.world());
                             envs.insert((job.task, job.robot), (env, renderer, look));

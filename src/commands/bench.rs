@@ -25,7 +25,7 @@ fn rate(n: usize, start: Instant) -> f64 {
     n as f64 / start.elapsed().as_secs_f64().max(1e-9)
 }
 
-pub fn sim(task: &str, robot: RobotKind, seconds: f64, json: bool) -> Result<SimBench> {
+pub fn sim(task: &str, robot: RobotKind, seconds: f64, quality: crate::sim::RenderQuality, json: bool) -> Result<SimBench> {
     let mut env = Env::new(task, robot)?;
     env.reset(0)?;
     // Physics alone: the robot holds its pose.
@@ -53,7 +53,13 @@ pub fn sim(task: &str, robot: RobotKind, seconds: f64, json: bool) -> Result<Sim
     let env_rate = rate(n, start);
 
     let mut fps = |size: usize, full: bool| -> Result<f64> {
-        let mut r = env.renderer(size)?;
+        let mut r = env.renderer_with(size, quality)?;
+        // The first frame of a context compiles the rasteriser's shaders and
+        // uploads the textures: a one-off cost, kept out of the rate.
+        env.render(&mut r, full)?;
+        if full {
+            env.segment(&mut r)?;
+        }
         let (start, mut n) = (Instant::now(), 0);
         while start.elapsed().as_secs_f64() < seconds || n < 3 {
             env.render(&mut r, full)?;

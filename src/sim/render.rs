@@ -46,6 +46,51 @@ impl Segmentation {
     }
 }
 
+/// How finely frames are drawn. `None` keeps the model's own setting
+/// (`<visual><quality shadowsize offsamples>`), so the default draws the
+/// pictures the model's author chose. On a software rasteriser the shadow
+/// map and the reflections cost most of a frame's time at small sizes
+/// (docs/results/rendering.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RenderQuality {
+    /// Shadow map size in texels (Meta-World's scenes: 4096; genflow's: 1024).
+    #[serde(default)]
+    pub shadow_size: Option<u32>,
+    /// Multisamples of the offscreen buffer (MuJoCo's default: 4; 0: none).
+    #[serde(default)]
+    pub samples: Option<u32>,
+    /// Draw reflective materials' reflections (`false`: matte, faster).
+    #[serde(default = "yes")]
+    pub reflections: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for RenderQuality {
+    fn default() -> Self {
+        Self::AUTHORED
+    }
+}
+
+impl RenderQuality {
+    /// The model's own settings, reflections on.
+    pub const AUTHORED: Self = Self { shadow_size: None, samples: None, reflections: true };
+
+    /// Checks the values (the shadow map must be a positive size, at most 8192).
+    pub fn validate(&self, key: &str) -> Result<(), String> {
+        if let Some(s) = self.shadow_size.filter(|&s| !(16..=8192).contains(&s)) {
+            return Err(format!("{key}.shadow_size: expected 16..=8192 texels, got {s}"));
+        }
+        if let Some(s) = self.samples.filter(|&s| s > 16) {
+            return Err(format!("{key}.samples: expected 0..=16, got {s}"));
+        }
+        Ok(())
+    }
+}
+
 /// An offscreen renderer for one model at one resolution. Not `Send`:
 /// make one per thread.
 pub struct Renderer {
@@ -58,18 +103,43 @@ pub struct Renderer {
     gl: GlContext,
     near: f32,
     far: f32,
+    reflections: bool,
 }
 
 impl Renderer {
     pub fn new(world: &World, width: usize, height: usize) -> Result<Self, SimError> {
+        Self::with_quality(world, width, height, RenderQuality::AUTHORED)
+    }
+
+    /// A renderer that draws at `quality` (see [`RenderQuality`]).
+    pub fn with_quality(world: &World, width: usize, height: usize, quality: RenderQuality) -> Result<Self, SimError> {
         let m = world.model().ffi();
         let (max_w, max_h) = (m.vis.global.offwidth as usize, m.vis.global.offheight as usize);
         if width > max_w || height > max_h || width == 0 || height == 0 {
             return Err(SimError::TooLarge { width, height, max_w, max_h });
         }
         let gl = GlContext::new()?;
-        // SAFETY: `gl` made its context current on this thread.
-        let mut context = unsafe { MjrContext::new(world.model()) };
+        // The shadow map and the multisample buffers are made with the
+        // context, from the model's visual settings: a copy of the model
+        // carries the requested ones, and the world's own stays as it is.
+        let mut context = if quality.shadow_size.is_some() || quality.samples.is_some() {
+            let mut copy = world.model().clone();
+            // SAFETY: plain numbers of a model this function owns.
+            unsafe {
+                let q = &mut copy.ffi_mut().vis.quality;
+                if let Some(s) = quality.shadow_size {
+                    q.shadowsize = s as i32;
+                }
+                if let Some(s) = quality.samples {
+                    q.offsamples = s as i32;
+                }
+            }
+            // SAFETY: `gl` made its context current on this thread.
+            unsafe { MjrContext::new(&copy) }
+        } else {
+            // SAFETY: `gl` made its context current on this thread.
+            unsafe { MjrContext::new(world.model()) }
+        };
         context.offscreen();
         // SAFETY: the structs are plain C data that MuJoCo's default
         // functions initialise completely before anything reads them.
@@ -86,7 +156,7 @@ impl Renderer {
         let extent = m.stat.extent as f32;
         let near = m.vis.map.znear * extent;
         let far = m.vis.map.zfar * extent;
-        Ok(Self { width, height, scene, option, perturb, context, gl, near, far })
+        Ok(Self { width, height, scene, option, perturb, context, gl, near, far, reflections: quality.reflections })
     }
 
     pub fn size(&self) -> (usize, usize) {
@@ -115,6 +185,9 @@ impl Renderer {
             let d = world.data_mut().ffi_mut() as *mut mjData;
             mjv_updateScene(m, d, &*self.option, &*self.perturb, &mut cam,
                 mjtCatBit::mjCAT_ALL as i32, &mut *self.scene);
+        }
+        if !self.reflections {
+            self.scene.flags[mjtRndFlag::mjRND_REFLECTION as usize] = 0;
         }
         Ok(())
     }
