@@ -84,6 +84,17 @@ enum Command {
         /// A train-rl run (with --policy checkpoint).
         #[arg(long)]
         policy_checkpoint: Option<PathBuf>,
+        /// Collect only part I of N of the plan (0 <= I < N), e.g. one task of
+        /// a job array; `genflow data merge` joins the N folders.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Work on datasets.
+    Data {
+        #[command(subcommand)]
+        command: DataCommand,
         #[command(flatten)]
         common: Common,
     },
@@ -381,6 +392,20 @@ enum EvalCommand {
 }
 
 #[derive(Subcommand)]
+enum DataCommand {
+    /// Join the folders of `collect --shard I/N` runs into one dataset, the
+    /// same as an unsharded collect.
+    Merge {
+        /// The shard folders (all N of them).
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// The merged dataset (a new folder).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
 enum BenchCommand {
     /// Physics steps/s, env steps/s, render frames/s at 128 and 480 px.
     Sim {
@@ -467,7 +492,8 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
-        Command::Collect { tasks, robots, episodes_per_task, size, workers, out, seed, keep, tracker, tracker_checkpoint, policy, policy_checkpoint, common } => {
+        Command::Collect { tasks, robots, episodes_per_task, size, workers, out, seed, keep, tracker, tracker_checkpoint, policy, policy_checkpoint, shard, common } => {
+            let shard = shard.as_deref().map(genflow::collect::Shard::parse).transpose()?.unwrap_or(genflow::collect::Shard::ALL);
             let mut cfg = common.load()?;
             let c = &mut cfg.collect;
             if let Some(t) = tasks {
@@ -510,7 +536,7 @@ fn run(cli: Cli) -> Result<()> {
                 c.policy_checkpoint = policy_checkpoint;
             }
             cfg.validate_collect()?;
-            commands::collect::run(&cfg.collect, seed.unwrap_or(cfg.seed), noise(&cfg), &out, common.json).map(|_| ())
+            commands::collect::run(&cfg.collect, seed.unwrap_or(cfg.seed), noise(&cfg), &out, shard, common.json).map(|_| ())
         }
         Command::TrainFlow { dataset, out, stage, device, seed, common } => {
             let cfg = common.load()?;
@@ -562,6 +588,9 @@ fn run(cli: Cli) -> Result<()> {
             let r = resolve(&cfg, &env);
             commands::render::render(&r.task, r.robot, r.seed, size.unwrap_or(cfg.envs.size), noise(&cfg), &out, common.json)
         }
+        Command::Data { command, common } => match command {
+            DataCommand::Merge { shards, out } => commands::collect::merge(&shards, &out, common.json).map(|_| ()),
+        },
         Command::Bench { command, common } => {
             let cfg = common.load()?;
             match command {

@@ -61,6 +61,30 @@ fn one_and_two_workers_write_identical_files() {
     assert!(fa == fb, "episode files differ between 1 and 2 workers");
     let (ma, mb) = (Manifest::load(&a).unwrap(), Manifest::load(&b).unwrap());
     assert_eq!(ma.episodes, mb.episodes);
+    let manifest = |d: &Path| std::fs::read(d.join("manifest.json")).unwrap();
+    assert!(manifest(&a) == manifest(&b), "the manifest depends on the worker count");
+
+    // Two shards (each a job of an array), merged: the same dataset as one run.
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().unwrap();
+        (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let c = cfg.to_str().unwrap();
+    let (s0, s1, merged) = (dir.join("s0"), dir.join("s1"), dir.join("merged"));
+    for (shard, out) in [("0/2", &s0), ("1/2", &s1)] {
+        let (ok, err) = run(&["collect", "--config", c, "--shard", shard, "--out", out.to_str().unwrap()]);
+        assert!(ok, "{err}");
+    }
+    assert_eq!(files(&s0).len() + files(&s1).len(), fa.len(), "the shards split the plan");
+    let (ok, err) = run(&["data", "merge", s0.to_str().unwrap(), "--out", merged.to_str().unwrap()]);
+    assert!(!ok && err.contains("shard 1/2 is missing"), "{err}");
+    let (ok, err) = run(&["data", "merge", s0.to_str().unwrap(), s1.to_str().unwrap(), "--out", merged.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert!(files(&merged) == fa, "merged episodes differ from one run's");
+    assert!(manifest(&merged) == manifest(&a), "the merged manifest differs from one run's");
+    assert!(std::fs::read(merged.join("collect.json")).unwrap() == std::fs::read(a.join("collect.json")).unwrap());
+    let (ok, err) = run(&["collect", "--config", c, "--shard", "2/2", "--out", dir.join("bad").to_str().unwrap()]);
+    assert!(!ok && err.contains("--shard 2/2") && !dir.join("bad").exists(), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -146,16 +146,54 @@ pub fn plan(cfg: &CollectConfig, seed: u64) -> Result<Vec<Job>> {
     Ok(jobs)
 }
 
-#[derive(Serialize, Deserialize, PartialEq)]
+/// One part of a collection split across machines: the jobs whose place
+/// in the plan is `index` modulo `count` (`collect --shard I/N`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole plan.
+    pub const ALL: Self = Self { index: 0, count: 1 };
+
+    /// Reads `I/N` (0 <= I < N).
+    pub fn parse(text: &str) -> Result<Self> {
+        let bad = || anyhow::anyhow!("--shard {text}: expected I/N with 0 <= I < N, e.g. 0/4");
+        let (i, n) = text.split_once('/').ok_or_else(bad)?;
+        let (index, count): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+        if count == 0 || index >= count {
+            return Err(bad());
+        }
+        Ok(Self { index, count })
+    }
+
+    fn keeps(&self, place: usize) -> bool {
+        place % self.count == self.index
+    }
+}
+
+#[derive(Clone, Serialize, Deserialize, PartialEq)]
 struct RunIdentity {
     seed: u64,
     noise_std: f64,
     noise_offset: f64,
     config: CollectConfig,
+    /// Absent for a whole collection (so its `collect.json` reads as before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    shard: Option<Shard>,
 }
 
 /// Runs (or resumes) a collection into `out`.
 pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, report: &dyn crate::io::Report) -> Result<CollectSummary> {
+    collect_shard(cfg, seed, noise, out, Shard::ALL, report)
+}
+
+/// Runs (or resumes) one shard of a collection into `out`: the episodes of
+/// the whole run whose place in the plan falls to it, byte for byte the
+/// same. `merge` joins the shards' folders into the whole run's.
+pub fn collect_shard(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, shard: Shard, report: &dyn crate::io::Report) -> Result<CollectSummary> {
     if cfg.tracker == TrackerKind::Learned {
         let Some(dir) = &cfg.tracker_checkpoint else { bail!("--tracker learned needs --tracker-checkpoint runs/NAME (a train-tracker run)") };
         let run = crate::tracker::TrackerRun::open(dir)?;
@@ -163,7 +201,10 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, r
             bail!("--tracker-checkpoint {}: trained on {} px frames, but collect renders {} px (--size)", dir.display(), run.state.size, cfg.size);
         }
     }
-    let jobs = plan(cfg, seed)?;
+    let jobs: Vec<Job> = plan(cfg, seed)?.into_iter().enumerate().filter(|(i, _)| shard.keeps(*i)).map(|(_, j)| j).collect();
+    if jobs.is_empty() {
+        bail!("--shard {}/{}: the plan has fewer than {} episodes, so this shard is empty", shard.index, shard.count, shard.index + 1);
+    }
     if cfg.policy == CollectPolicy::Checkpoint {
         let Some(dir) = &cfg.policy_checkpoint else { bail!("--policy checkpoint needs --policy-checkpoint runs/NAME (a train-rl run)") };
         let run = crate::rl::read_run_config(dir)?;
@@ -175,13 +216,13 @@ pub fn collect(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &Path, r
     // A resumed run must be the same run: same config, same seed. The
     // number of workers is not part of it: the episodes are the same bytes
     // whatever it is.
-    let identity = RunIdentity { seed, noise_std: noise.std, noise_offset: noise.offset, config: CollectConfig { workers: 1, ..cfg.clone() } };
+    let identity = RunIdentity { seed, noise_std: noise.std, noise_offset: noise.offset, config: CollectConfig { workers: 1, ..cfg.clone() }, shard: (shard != Shard::ALL).then_some(shard) };
     let id_path = out.join("collect.json");
     if id_path.exists() {
         let old: RunIdentity = crate::io::read_json(&id_path, "genflow collect record")?;
         let old = RunIdentity { config: CollectConfig { workers: 1, ..old.config.clone() }, ..old };
         if old != identity {
-            bail!("{} holds a dataset made with another config or seed; collect into a new --out folder", out.display());
+            bail!("{} holds a dataset made with another config, seed or shard; collect into a new --out folder", out.display());
         }
     } else {
         // Never mixed into a folder of other files.
@@ -322,6 +363,17 @@ fn write_episode(env: &mut Env, renderer: &mut Renderer, job: &Job, cfg: &Collec
     Ok((record, rendered))
 }
 
+/// The collect config as a manifest records it: without `workers`, which
+/// changes how fast a dataset is made, not what it holds (the manifest is
+/// the same bytes for any worker count, sharded or not).
+fn recorded_config(cfg: &CollectConfig) -> Result<serde_json::Value> {
+    let mut v = serde_json::to_value(cfg)?;
+    if let Some(o) = v.as_object_mut() {
+        o.remove("workers");
+    }
+    Ok(v)
+}
+
 fn write_manifest(cfg: &CollectConfig, seed: u64, out: &Path, jobs: &[Job], records: &[EpisodeRecord]) -> Result<()> {
     let mut counts: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     let mut episodes = Vec::new();
@@ -376,8 +428,74 @@ fn write_manifest(cfg: &CollectConfig, seed: u64, out: &Path, jobs: &[Job], reco
         points: cfg.filters.points,
         seed,
         cameras,
-        config: serde_json::to_value(cfg)?,
+        config: recorded_config(cfg)?,
         episodes,
     };
     m.save(out)
+}
+
+/// Joins the folders of `collect --shard I/N` runs (all N of them, of one
+/// config, seed and noise) into `out`: the episode files are copied and
+/// checked against their sha256, and the manifest is written as the whole
+/// run writes it, so `out` equals an unsharded collection.
+pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<CollectSummary> {
+    let start = Instant::now();
+    let mut identities = Vec::new();
+    for dir in inputs {
+        let id: RunIdentity = crate::io::read_json(&dir.join("collect.json"), "genflow collect record")?;
+        identities.push(id);
+    }
+    let Some(first) = identities.first().cloned() else { bail!("data merge: give the shard folders to merge") };
+    let whole = RunIdentity { shard: None, ..first.clone() };
+    for (dir, id) in inputs.iter().zip(&identities) {
+        if (RunIdentity { shard: None, ..id.clone() }) != whole {
+            bail!("{}: collected with another config, seed or expert noise than {}", dir.display(), inputs[0].display());
+        }
+    }
+    let count = first.shard.map_or(1, |s| s.count);
+    let mut have: Vec<Option<&Path>> = vec![None; count];
+    for (dir, id) in inputs.iter().zip(&identities) {
+        let s = id.shard.unwrap_or(Shard::ALL);
+        if s.count != count {
+            bail!("{}: shard {}/{}, but {} is one of {count}", dir.display(), s.index, s.count, inputs[0].display());
+        }
+        if let Some(other) = have[s.index].replace(dir) {
+            bail!("{} and {} are both shard {}/{count}", other.display(), dir.display(), s.index);
+        }
+    }
+    if let Some(i) = have.iter().position(Option::is_none) {
+        bail!("data merge: shard {i}/{count} is missing (give all {count} shard folders)");
+    }
+    let cfg = &whole.config;
+    let jobs = plan(cfg, whole.seed)?;
+    let out_episodes = out.join("episodes");
+    if out.join("collect.json").exists() || std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some()) {
+        bail!("--out {} is not empty; merge into a new folder", out.display());
+    }
+    let mut records = Vec::with_capacity(jobs.len());
+    let mut staged = Vec::new();
+    for (place, job) in jobs.iter().enumerate() {
+        let dir = have[place % count].expect("checked").join("episodes");
+        let record = finished(&dir, job).with_context(|| format!("{}: episode {} is missing or damaged (finish that shard first)", dir.display(), job.name()))?;
+        staged.push((dir, job.name(), record.file.clone()));
+        records.push(record);
+    }
+    std::fs::create_dir_all(&out_episodes).with_context(|| format!("cannot create {}", out_episodes.display()))?;
+    for (dir, name, file) in &staged {
+        for f in std::iter::once(format!("{name}.json")).chain(file.clone()) {
+            let bytes = std::fs::read(dir.join(&f)).with_context(|| format!("cannot read {}", dir.join(&f).display()))?;
+            crate::io::write_atomic(out_episodes.join(&f), &bytes)?;
+        }
+    }
+    crate::io::write_atomic(out.join("collect.json"), serde_json::to_string_pretty(&whole)?.as_bytes())?;
+    write_manifest(cfg, whole.seed, out, &jobs, &records)?;
+    let mut summary = CollectSummary { out: out.display().to_string(), ..Default::default() };
+    for r in &records {
+        let key = format!("{}/{}", r.task, r.robot);
+        *summary.kept.entry(key.clone()).or_default() += r.kept as usize;
+        *summary.dropped.entry(key).or_default() += !r.kept as usize;
+    }
+    summary.episodes_resumed = records.len();
+    summary.seconds = start.elapsed().as_secs_f64();
+    Ok(summary)
 }

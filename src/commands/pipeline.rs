@@ -25,7 +25,7 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
 
     eprintln!("[1/4] collect -> {}", dataset.display());
     let t = Instant::now();
-    let collected = super::collect::run(&cfg.collect, cfg.seed, noise, &dataset, json)?;
+    let collected = super::collect::run(&cfg.collect, cfg.seed, noise, &dataset, crate::collect::Shard::ALL, json)?;
     times.push(("collect", t.elapsed().as_secs_f64()));
 
     eprintln!("[2/4] train-flow -> {}", flow_dir.display());
