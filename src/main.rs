@@ -5,7 +5,7 @@ use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use genflow::commands::{self, envs::Policy};
+use genflow::commands::{self, envs::ActingPolicy};
 use genflow::config::Config;
 use genflow::robots::RobotKind;
 use genflow::tasks::ExpertNoise;
@@ -328,7 +328,7 @@ enum EnvsCommand {
         #[arg(long)]
         episodes: Option<usize>,
         #[arg(long, value_enum, default_value = "expert")]
-        policy: Policy,
+        policy: ActingPolicy,
         /// Gaussian noise added to every action, std in units of the action bound (0.3 = 30% of it).
         #[arg(long, default_value_t = 0.0)]
         action_noise: f64,

@@ -2,30 +2,14 @@
 //! errors and non-zero exits on bad input.
 
 use genflow::io::{write_npy_f64, NpzReader};
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
-fn genflow(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().expect("genflow runs")
-}
+mod common;
+use common::{fails, ok, scratch};
 
-fn ok(args: &[&str]) -> String {
-    let out = genflow(args);
-    assert!(out.status.success(), "genflow {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap()
-}
 
-fn fails(args: &[&str]) -> String {
-    let out = genflow(args);
-    assert!(!out.status.success(), "genflow {args:?} should fail");
-    String::from_utf8(out.stderr).unwrap()
-}
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("genflow-cli-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+
 
 fn p(path: &Path) -> &str {
     path.to_str().unwrap()

@@ -10,12 +10,9 @@ use nalgebra::{Matrix3, Matrix4, UnitQuaternion, Vector3, Vector4};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("genflow-collect-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+mod common;
+use common::{scratch};
+
 
 /// A tiny collect config: small images, a coarse grid, few flow frames.
 fn tiny_config(dir: &Path, robots: &str, episodes: usize) -> PathBuf {

@@ -3,12 +3,12 @@
 //! a kill, same seed same result, and clear errors for bad input.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::rc::Rc;
 use std::sync::OnceLock;
 
 mod common;
-use common::tensors;
+use common::{genflow, ok, scratch, tensors};
 
 use genflow::config::Config;
 use genflow::diffusion::FlowGenerator;
@@ -17,22 +17,8 @@ use genflow::rl::{ActionSpace, DemoCurriculum, FlowClock, FlowEnv, FlowSource, O
 use genflow::robots::RobotKind;
 use genflow::tasks::ExpertNoise;
 
-fn genflow(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().unwrap()
-}
 
-fn ok(args: &[&str]) -> String {
-    let out = genflow(args);
-    assert!(out.status.success(), "genflow {args:?}:\n{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap()
-}
 
-fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("genflow-rl-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// The quickstart config shrunk to seconds: 64 px, an 8 x 8 grid, 4 flow
 /// frames, a tiny flow model and a tiny DrQ-v2 on the sphere.
@@ -88,7 +74,7 @@ fn write_config(dir: &Path, c: &Config) -> PathBuf {
 fn flow_model() -> &'static Path {
     static MODEL: OnceLock<PathBuf> = OnceLock::new();
     MODEL.get_or_init(|| {
-        let dir = temp("flow");
+        let dir = scratch("flow");
         let cfg = write_config(&dir, &tiny());
         let (c, d, run) = (cfg.to_str().unwrap(), dir.join("data"), dir.join("flow"));
         ok(&["collect", "--config", c, "--out", d.to_str().unwrap()]);
@@ -151,7 +137,7 @@ fn the_phase_reward_follows_an_expert_through_its_phases() {
 
 #[test]
 fn pipeline_runs_end_to_end_and_writes_a_report() {
-    let dir = temp("pipeline");
+    let dir = scratch("pipeline");
     let cfg = write_config(&dir, &tiny());
     let out = dir.join("run");
     let stdout = ok(&["pipeline", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()]);
@@ -234,7 +220,7 @@ const CHECKPOINT_FILES: [&str; 10] = [
 #[test]
 fn train_rl_is_deterministic_and_resumes_after_a_kill() {
     let flow = flow_model().to_str().unwrap().to_string();
-    let dir = temp("resume");
+    let dir = scratch("resume");
     let mut c = tiny();
     c.rl.frames = 400;
     let cfg = write_config(&dir, &c);
@@ -299,7 +285,7 @@ fn frontier_demo_resets_log_their_shares_and_repeat() {
     // episodes before it; train.csv keeps the share, and the same seed gives
     // the same episodes.
     let flow = flow_model().to_str().unwrap().to_string();
-    let dir = temp("frontier");
+    let dir = scratch("frontier");
     let mut c = tiny();
     c.rl.demo_resets = 1.0;
     c.rl.demo_curriculum = DemoCurriculum::Frontier;
@@ -322,7 +308,7 @@ fn frontier_demo_resets_log_their_shares_and_repeat() {
 #[test]
 fn the_best_policy_is_kept_and_eval_uses_it() {
     let flow = flow_model().to_str().unwrap().to_string();
-    let dir = temp("best");
+    let dir = scratch("best");
     let mut c = tiny();
     c.rl.frames = 400;
     c.rl.select = genflow::rl::PolicySelect::Best;
@@ -540,7 +526,7 @@ fn the_action_scale_shrinks_the_policys_translation() {
 
 #[test]
 fn sparse_reward_on_state_observations_needs_no_flow_model() {
-    let dir = temp("sparse");
+    let dir = scratch("sparse");
     let cfg = write_config(&dir, &tiny());
     let out = dir.join("run");
     let s = ok(&["train-rl", "--config", cfg.to_str().unwrap(), "--reward", "sparse", "--obs", "state", "--out", out.to_str().unwrap(), "--json"]);
@@ -551,7 +537,7 @@ fn sparse_reward_on_state_observations_needs_no_flow_model() {
 
 #[test]
 fn bad_rl_input_gets_clear_errors() {
-    let dir = temp("bad");
+    let dir = scratch("bad");
     let cfg = write_config(&dir, &tiny());
     let c = cfg.to_str().unwrap();
     let o = dir.join("x");
@@ -588,7 +574,7 @@ fn bad_rl_input_gets_clear_errors() {
 #[test]
 fn observation_statistics_come_from_the_seed_frames_and_travel_with_the_policy() {
     let flow = flow_model().to_str().unwrap().to_string();
-    let dir = temp("obs-norm");
+    let dir = scratch("obs-norm");
     let mut c = tiny();
     c.rl.obs_norm = genflow::rl::ObsNormKind::SeedFrames;
     c.rl.frames = 240;
@@ -679,7 +665,7 @@ fn a_latched_subgoal_keeps_paying_after_the_release() {
 #[test]
 fn overlapped_updates_give_the_same_run_as_serial_ones() {
     let flow = flow_model().to_str().unwrap().to_string();
-    let dir = temp("overlap");
+    let dir = scratch("overlap");
     let mut c = tiny();
     c.rl.frames = 300;
     let runs: Vec<PathBuf> = [true, false]

@@ -4,27 +4,14 @@
 //! errors bad input gets.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{csv_without, same_file, tensors};
+use common::{csv_without, fails, ok, same_file, tensors};
 
-fn genflow(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().unwrap()
-}
 
-fn ok(args: &[&str]) -> String {
-    let out = genflow(args);
-    assert!(out.status.success(), "genflow {args:?}:\n{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap()
-}
 
-fn fails(args: &[&str]) -> String {
-    let out = genflow(args);
-    assert!(!out.status.success(), "genflow {args:?} should fail");
-    String::from_utf8(out.stderr).unwrap()
-}
 
 /// The quickstart config shrunk: 64 px, an 8 x 8 grid, 5 sphere episodes, a tiny tracker.
 fn tiny_config(dir: &Path, steps: usize, name: &str) -> PathBuf {

@@ -5,17 +5,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 mod common;
-use common::{csv_without, same_file};
+use common::{csv_without, same_file, genflow, ok};
 
-fn genflow(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().unwrap()
-}
 
-fn ok(args: &[&str]) -> String {
-    let out = genflow(args);
-    assert!(out.status.success(), "genflow {args:?}:\n{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout).unwrap()
-}
 
 /// The quickstart config shrunk: 64 px, an 8 x 8 grid, 4 flow frames, a tiny model, few steps.
 fn tiny_config(dir: &Path, steps: usize) -> PathBuf {

@@ -44,7 +44,7 @@ pub fn list(json: bool) -> Result<()> {
 /// Which policy `envs check` runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Policy {
+pub enum ActingPolicy {
     Expert,
     Random,
 }
@@ -53,7 +53,7 @@ pub enum Policy {
 pub struct CheckSummary {
     pub task: String,
     pub robot: String,
-    pub policy: Policy,
+    pub policy: ActingPolicy,
     pub episodes: usize,
     pub seed: u64,
     /// Std of the Gaussian noise added to every action dimension, in
@@ -75,7 +75,7 @@ pub struct CheckSummary {
 /// `action_noise` adds Gaussian noise of that std (in units of each
 /// dimension's half range) to every action before it is applied, as a
 /// measure of how much exploration noise the task forgives.
-pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: Policy, noise: ExpertNoise, action_noise: f64, noise_dims: ActionSpace, json: bool) -> Result<CheckSummary> {
+pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: ActingPolicy, noise: ExpertNoise, action_noise: f64, noise_dims: ActionSpace, json: bool) -> Result<CheckSummary> {
     if episodes == 0 {
         bail!("--episodes: expected at least 1 episode, got 0");
     }
@@ -100,8 +100,8 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: P
         let (mut ep_sunk, mut ep_launched) = (false, false);
         loop {
             let mut action: Vec<f64> = match policy {
-                Policy::Expert => env.expert_action(expert.as_mut()),
-                Policy::Random => low.iter().zip(&high).map(|(l, h)| rng.random_range(*l..=*h)).collect(),
+                ActingPolicy::Expert => env.expert_action(expert.as_mut()),
+                ActingPolicy::Random => low.iter().zip(&high).map(|(l, h)| rng.random_range(*l..=*h)).collect(),
             };
             if action_noise > 0.0 {
                 let dim = action.len();

@@ -113,7 +113,7 @@ pub fn train_rl(cfg: &RlConfig, seed: u64, out: &Path, kind: ComputeDevice, json
 pub use crate::rl::{chosen_policy, load_policy, read_run_config, ChosenPolicy, Policy};
 
 #[derive(Serialize)]
-pub struct EvalRow {
+pub struct NoiseEvalRow {
     pub setting: String,
     pub gauss: f64,
     pub drift: f64,
@@ -127,7 +127,7 @@ pub struct EvalSummary {
     pub episodes: usize,
     /// `held-out` or `training` starts.
     pub starts: rl::EvalStarts,
-    pub rows: Vec<EvalRow>,
+    pub rows: Vec<NoiseEvalRow>,
     pub gif: Option<String>,
     /// The networks evaluated.
     pub policy: ChosenPolicy,
@@ -190,7 +190,7 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
             write_gif(&path, &frames, s, s, 10.0)?;
             gif = Some(path.display().to_string());
         }
-        rows.push(EvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret });
+        rows.push(NoiseEvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret });
     }
     let policy = policy.expect("at least one setting");
     let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, starts, rows, gif, policy };

@@ -10,7 +10,7 @@ use super::emit;
 use crate::data::Dataset;
 use crate::nn::ComputeDevice;
 use crate::tracker::data::{load_episode, truth_of};
-use crate::tracker::metrics::{zero_motion, TapVidCounts, TapVidMetrics};
+use crate::tracker::metrics::{zero_motion_tracks, TapVidCounts, TapVidMetrics};
 use crate::tracker::model::TrackerNet;
 use crate::tracker::{track_offline, track_online, Query, TrackPoint, TrackerConfig, TrackerRun};
 
@@ -118,7 +118,7 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
             write_comparison_gif(&gif, &video, ep.size, &truth, &pred)?;
         }
         let qxy: Vec<[f32; 2]> = queries.iter().map(|q| q.xy).collect();
-        zero.add(&truth, &zero_motion(&truth, &qxy), &qf, ep.size as f32);
+        zero.add(&truth, &zero_motion_tracks(&truth, &qxy), &qf, ep.size as f32);
         bar.inc(1);
     }
     bar.finish_and_clear();

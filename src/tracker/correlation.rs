@@ -33,7 +33,7 @@ pub fn to_cell(p: f32, stride: f32) -> f32 {
 
 /// Features [B, N, C] of `points[b][n]` (image pixels) on maps [B, C, H, W]
 /// at `stride`.
-pub fn sample_points(maps: Tensor<4>, points: &[Vec<[f32; 2]>], stride: f32) -> Tensor<3> {
+pub fn sample_at_points(maps: Tensor<4>, points: &[Vec<[f32; 2]>], stride: f32) -> Tensor<3> {
     let [b, c, h, w] = maps.dims();
     let n = points.first().map_or(0, |p| p.len());
     assert_eq!(points.len(), b, "one point list per map");
@@ -132,7 +132,7 @@ mod tests {
         let (_seeded, device) = crate::nn::seeded_for_test(11);
         let maps = Tensor::<4>::random([2, 5, 6, 7], Distribution::Normal(0.0, 1.0), &device);
         // Cell (x 3, y 2) at stride 4 has its centre at pixel (14, 10).
-        let got = sample_points(maps.clone(), &[vec![[14.0, 10.0]], vec![[2.0, 2.0]]], 4.0);
+        let got = sample_at_points(maps.clone(), &[vec![[14.0, 10.0]], vec![[2.0, 2.0]]], 4.0);
         let want0 = maps.clone().slice([0..1, 0..5, 2..3, 3..4]).reshape([5]);
         let want1 = maps.slice([1..2, 0..5, 0..1, 0..1]).reshape([5]);
         let g = got.into_data().try_to_vec::<f32>().unwrap();
@@ -149,7 +149,7 @@ mod tests {
         let map = Tensor::<4>::random([1, c, h, w], Distribution::Normal(0.0, 1.0), &device);
         // Queries at cell centres and between cells, away from the border.
         let points = vec![[22.0f32, 30.0], [41.0, 17.0], [34.0, 46.0]];
-        let queries = sample_points(map.clone(), &[points.clone()], 4.0);
+        let queries = sample_at_points(map.clone(), &[points.clone()], 4.0);
         let maps = map.reshape([1, 1, c, h, w]);
         let corr = local_correlation(queries, maps, &points, 4.0, radius);
         let k = (2 * radius + 1) * (2 * radius + 1);

@@ -90,7 +90,7 @@ impl TapVidCounts {
 }
 
 /// The zero-motion baseline: every point stays at its query, always visible.
-pub fn zero_motion(truth: &[Vec<TrackPoint>], query_xy: &[[f32; 2]]) -> Vec<Vec<TrackPoint>> {
+pub fn zero_motion_tracks(truth: &[Vec<TrackPoint>], query_xy: &[[f32; 2]]) -> Vec<Vec<TrackPoint>> {
     truth.iter().map(|_| query_xy.iter().map(|&[u, v]| TrackPoint { u, v, visible: true }).collect()).collect()
 }
 
@@ -144,7 +144,7 @@ mod tests {
     #[test]
     fn zero_motion_scores_only_the_frames_before_the_points_move_away() {
         let q: Vec<[f32; 2]> = truth()[0].iter().map(|p| [p.u, p.v]).collect();
-        let m = score(&zero_motion(&truth(), &q), 256.0);
+        let m = score(&zero_motion_tracks(&truth(), &q), 256.0);
         assert!(m.delta_avg < 50.0 && m.delta_avg > 0.0, "{m:?}");
     }
 }

@@ -10,7 +10,7 @@ use burn::nn::{GroupNorm, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::{gelu, silu};
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 
-use super::correlation::{local_correlation, pool2, sample_points};
+use super::correlation::{local_correlation, pool2, sample_at_points};
 use super::TrackerModelConfig;
 use crate::nn::{conv3x3, group_norm, sinusoidal, Attention, AttentionConfig, ResBlock};
 
@@ -204,7 +204,7 @@ impl TrackerNet {
 
     /// Query features [B, N, C] from each clip's query-frame features [B, C, h, w].
     pub fn query_features(&self, features: Tensor<4>, points: &[Vec<[f32; 2]>]) -> Tensor<3> {
-        sample_points(features, points, STRIDE)
+        sample_at_points(features, points, STRIDE)
     }
 
     /// Refines the tracks of one window. `pyramid[l]`: [B, S, C, h_l, w_l].

@@ -1,6 +1,7 @@
 //! Helpers shared by the integration tests.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 /// The tensors of a SafeTensors file by name, as raw bytes (the header's
 /// metadata left out).
@@ -38,4 +39,34 @@ pub fn csv_without(path: &Path, column: &str) -> Vec<String> {
 pub fn same_file(a: &Path, b: &Path, name: &str) {
     let read = |d: &Path| std::fs::read(d.join(name)).unwrap_or_else(|e| panic!("{}: {e}", d.join(name).display()));
     assert!(read(a) == read(b), "{name} differs between {} and {}", a.display(), b.display());
+}
+
+/// Runs the genflow binary with `args`.
+#[allow(dead_code)]
+pub fn genflow(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_genflow")).args(args).output().expect("genflow runs")
+}
+
+/// Runs genflow, asserts success and returns its stdout.
+#[allow(dead_code)]
+pub fn ok(args: &[&str]) -> String {
+    let out = genflow(args);
+    assert!(out.status.success(), "genflow {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Runs genflow, asserts failure and returns its stderr.
+#[allow(dead_code)]
+pub fn fails(args: &[&str]) -> String {
+    let out = genflow(args);
+    assert!(!out.status.success(), "genflow {args:?} should fail");
+    String::from_utf8(out.stderr).unwrap()
+}
+
+/// A new, empty folder of its own under the system's temporary folder,
+/// named after the test (`tempfile` picks a unique name); the test removes
+/// it when it is done, so a failing test leaves its files to look at.
+#[allow(dead_code)]
+pub fn scratch(name: &str) -> PathBuf {
+    tempfile::Builder::new().prefix(&format!("genflow-{name}-")).tempdir().expect("a temporary folder").keep()
 }
