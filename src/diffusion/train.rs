@@ -437,9 +437,10 @@ fn write_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
     for s in stages {
         let pts: Vec<(f64, f64)> = rows.iter().filter(|r| r.stage == s).map(|r| (offset + r.step as f64, r.loss)).collect();
         offset = pts.last().map_or(offset, |p| p.0);
-        series.push(pts);
+        series.push(crate::io::Series::new(s.name(), pts));
     }
-    crate::io::line_plot_png(&path.with_file_name("loss.png"), &series, true)
+    let plot = crate::io::Plot { title: "train-flow: training loss per stage", x_label: "step (stages one after another)", y_label: "loss (log scale)", log_y: true, y_range: None };
+    crate::io::line_plot(&path.with_file_name("loss.png"), &plot, &series)
 }
 
 /// AdamW's moments of the stage in training, beside its weights.

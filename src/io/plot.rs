@@ -1,46 +1,139 @@
-//! Line plots as PNG (no text: the numbers are in the CSV beside them).
-//! Each series gets its own colour; the y range covers all of them.
+//! Line plots as PNG, with a title, labelled axes with ticks and a legend
+//! (plotters, drawing into a pixel buffer; text in DejaVu Sans, embedded,
+//! so that a plot looks the same on every machine and needs no system
+//! fonts). The numbers themselves are in the CSV beside each plot.
 
-use anyhow::Result;
-use image::{Rgb, RgbImage};
-use imageproc::drawing::{draw_hollow_rect_mut, draw_line_segment_mut};
-use imageproc::rect::Rect;
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
 use std::path::Path;
+use std::sync::Once;
 
-const COLOURS: [[u8; 3]; 6] = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75]];
+const COLOURS: [RGBColor; 6] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
+const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+const SIZE: (u32, u32) = (720, 450);
 
-/// Plots (x, y) series, y on a log scale when `log_y` (values must be > 0).
-pub fn line_plot_png(path: &Path, series: &[Vec<(f64, f64)>], log_y: bool) -> Result<()> {
-    plot(path, series, log_y, None)
+/// One line of a plot: its legend entry and its (x, y) points.
+pub struct Series {
+    pub name: String,
+    pub points: Vec<(f64, f64)>,
 }
 
-/// Plots (x, y) series on a fixed y range (rates in [0, 1], say), so that
-/// plots of different runs compare by eye.
-pub fn line_plot_png_fixed(path: &Path, series: &[Vec<(f64, f64)>], y_range: (f64, f64)) -> Result<()> {
-    plot(path, series, false, Some(y_range))
-}
-
-fn plot(path: &Path, series: &[Vec<(f64, f64)>], log_y: bool, y_range: Option<(f64, f64)>) -> Result<()> {
-    let (w, h, m) = (640u32, 400u32, 30i32);
-    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
-    let f = |y: f64| if log_y { y.max(1e-12).log10() } else { y };
-    let pts: Vec<(f64, f64)> = series.iter().flatten().filter(|p| p.1.is_finite()).map(|&(x, y)| (x, f(y))).collect();
-    draw_hollow_rect_mut(&mut img, Rect::at(m, m).of_size(w - 2 * m as u32, h - 2 * m as u32), Rgb([80, 80, 80]));
-    if pts.len() >= 2 {
-        let (x0, x1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
-        let (y0, y1) = y_range.unwrap_or_else(|| pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1))));
-        let sx = |x: f64| m as f32 + ((x - x0) / (x1 - x0).max(1e-12)) as f32 * (w as f32 - 2.0 * m as f32);
-        let sy = |y: f64| h as f32 - m as f32 - ((f(y) - y0) / (y1 - y0).max(1e-12)) as f32 * (h as f32 - 2.0 * m as f32);
-        for (i, s) in series.iter().enumerate() {
-            let c = Rgb(COLOURS[i % COLOURS.len()]);
-            for pair in s.windows(2) {
-                if pair[0].1.is_finite() && pair[1].1.is_finite() {
-                    draw_line_segment_mut(&mut img, (sx(pair[0].0), sy(pair[0].1)), (sx(pair[1].0), sy(pair[1].1)), c);
-                }
-            }
-        }
+impl Series {
+    pub fn new(name: &str, points: Vec<(f64, f64)>) -> Self {
+        Self { name: name.to_string(), points }
     }
-    let mut buf = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut buf, image::ImageFormat::Png)?;
-    super::write_atomic(path, buf.get_ref())
+}
+
+/// What a plot shows and how its y axis runs.
+pub struct Plot<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub y_label: &'a str,
+    /// y on a log scale (values must be > 0; others are left out).
+    pub log_y: bool,
+    /// A fixed y range (rates in [0, 1], say), so that plots of different
+    /// runs compare by eye; `None`: the range of the data.
+    pub y_range: Option<(f64, f64)>,
+}
+
+/// Draws `series` as `plot` says into the PNG file `path`.
+pub fn line_plot(path: &Path, plot: &Plot, series: &[Series]) -> Result<()> {
+    static FONTS: Once = Once::new();
+    FONTS.call_once(|| {
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+    let (w, h) = SIZE;
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    draw(&mut buf, plot, series).map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+    let img = image::RgbImage::from_raw(w, h, buf).expect("a buffer of the plot's size");
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
+    super::write_atomic(path, &png)
+}
+
+fn draw(buf: &mut [u8], plot: &Plot, series: &[Series]) -> Result<(), Box<dyn std::error::Error>> {
+    let root = BitMapBackend::with_buffer(buf, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    // A log axis is drawn as log10(y) on a linear one, labelled with y
+    // itself: plotters' own log axis labels only whole decades.
+    let to_axis = |y: f64| if plot.log_y { y.log10() } else { y };
+    let keep = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite() && (!plot.log_y || p.1 > 0.0);
+    let lines: Vec<Vec<(f64, f64)>> = series.iter().map(|s| s.points.iter().filter(|p| keep(p)).map(|&(x, y)| (x, to_axis(y))).collect()).collect();
+    let pts: Vec<(f64, f64)> = lines.iter().flatten().copied().collect();
+    let (mut x0, mut x1) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
+    let (mut y0, mut y1) = match plot.y_range {
+        Some((a, b)) => (to_axis(a), to_axis(b)),
+        None => pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1))),
+    };
+    if pts.is_empty() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    if x1 <= x0 {
+        (x0, x1) = (x0 - 0.5, x0 + 0.5);
+    }
+    if y1 <= y0 {
+        (y0, y1) = (y0 - 0.5, y0 + 0.5);
+    }
+    let pad = (y1 - y0) * 0.04;
+    let mut chart = ChartBuilder::on(&root);
+    chart.caption(plot.title, ("sans-serif", 20)).margin(12).x_label_area_size(40).y_label_area_size(70);
+    let mut c = chart.build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
+    let y_text = |v: &f64| {
+        let y = if plot.log_y { 10f64.powf(*v) } else { *v };
+        if y != 0.0 && (y.abs() < 1e-3 || y.abs() >= 1e5) { format!("{y:.1e}") } else { format!("{}", (y * 1e3).round() / 1e3) }
+    };
+    let x_text = |v: &f64| if v.abs() >= 1e5 { format!("{v:.1e}") } else { format!("{}", (v * 100.0).round() / 100.0) };
+    c.configure_mesh()
+        .x_desc(plot.x_label)
+        .y_desc(plot.y_label)
+        .max_light_lines(1)
+        .x_label_formatter(&x_text)
+        .y_label_formatter(&y_text)
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 15))
+        .draw()?;
+    for (i, (s, line)) in series.iter().zip(lines).enumerate() {
+        let colour = COLOURS[i % COLOURS.len()];
+        // A lone point draws no line: mark it.
+        if line.len() == 1 {
+            c.draw_series(line.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
+        }
+        c.draw_series(LineSeries::new(line, colour.stroke_width(2)))?
+            .label(s.name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    if series.iter().any(|s| !s.name.is_empty()) {
+        c.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 13)).position(SeriesLabelPosition::UpperRight).draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plot is drawn (labels and lines put ink on the page) and the same
+    /// data gives the same bytes; empty and degenerate data still draw.
+    #[test]
+    fn plots_draw_with_text_and_repeat_byte_for_byte() {
+        let dir = std::env::temp_dir().join(format!("genflow-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let plot = Plot { title: "loss", x_label: "step", y_label: "loss", log_y: true, y_range: None };
+        let series = [Series::new("train", (1..50).map(|i| (i as f64, 1.0 / i as f64)).collect()), Series::new("held-out", vec![(10.0, 0.2), (40.0, 0.05)])];
+        let (a, b) = (dir.join("a.png"), dir.join("b.png"));
+        line_plot(&a, &plot, &series).unwrap();
+        line_plot(&b, &plot, &series).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        let img = image::open(&a).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), SIZE);
+        let ink = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+        assert!(ink > 2000, "only {ink} pixels drawn");
+        // The legend's orange and the line's blue are both on the page.
+        assert!(img.pixels().any(|p| p.0 == [255, 127, 14]) && img.pixels().any(|p| p.0 == [31, 119, 180]));
+        let flat = Plot { log_y: false, y_range: Some((0.0, 1.0)), ..plot };
+        line_plot(&dir.join("c.png"), &flat, &[Series::new("one point", vec![(3.0, 0.5)])]).unwrap();
+        line_plot(&dir.join("d.png"), &flat, &[]).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

@@ -26,7 +26,7 @@ use super::flow_env::{FlowEnv, StepOut};
 use super::replay::{Batch, Episode, Replay};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
-use crate::io::{line_plot_png, line_plot_png_fixed, read_csv, recover, write_atomic, write_csv, Commit, Report};
+use crate::io::{line_plot, read_csv, recover, write_atomic, write_csv, Commit, Plot, Report, Series};
 use crate::nn::{device, ComputeDevice};
 
 /// Which starts `eval` runs a policy from.
@@ -409,16 +409,19 @@ fn checkpoint(dir: &Path, agent: &Agent, replay: &Replay, state: &RlState, rows:
     plots(dir, rows, evals)
 }
 
-/// `success.png`: evaluation success rate (blue) and the training
-/// episodes' success over the last 20 (orange) against frames, y from 0 to 1.
-/// `rewards.png`: per-episode sums of the reaching (blue), sub-goal
-/// (orange), flow (green) and success (red) terms, smoothed over 10 episodes.
+/// `success.png`: evaluation success rate and the training episodes'
+/// success over the last 20 against frames, y from 0 to 1. `rewards.png`:
+/// per-episode sums of the reaching, sub-goal, flow and success terms,
+/// smoothed over 10 episodes.
 fn plots(dir: &Path, rows: &[EpisodeRow], evals: &[EvalRow]) -> Result<()> {
     let eval: Vec<(f64, f64)> = evals.iter().map(|e| (e.frame as f64, e.success_rate)).collect();
     let smooth = |f: &dyn Fn(&EpisodeRow) -> f64, w: usize| -> Vec<(f64, f64)> {
         (0..rows.len()).map(|i| { let s = &rows[i.saturating_sub(w - 1)..=i]; (rows[i].frame as f64, s.iter().map(f).sum::<f64>() / s.len() as f64) }).collect()
     };
-    line_plot_png_fixed(&dir.join("success.png"), &[eval, smooth(&|r| r.success as u8 as f64, 20)], (0.0, 1.0))?;
-    line_plot_png(&dir.join("rewards.png"), &[smooth(&|r| r.reach, 10), smooth(&|r| r.subgoal, 10), smooth(&|r| r.flow, 10), smooth(&|r| r.success_reward, 10)], false)
+    let success = Plot { title: "train-rl: success", x_label: "environment frames", y_label: "success rate", log_y: false, y_range: Some((0.0, 1.0)) };
+    line_plot(&dir.join("success.png"), &success, &[Series::new("evaluation", eval), Series::new("training episodes (last 20)", smooth(&|r| r.success as u8 as f64, 20))])?;
+    let rewards = Plot { title: "train-rl: reward terms per episode (mean of 10)", x_label: "environment frames", y_label: "sum over the episode", log_y: false, y_range: None };
+    let terms = [("reach", smooth(&|r| r.reach, 10)), ("sub-goal", smooth(&|r| r.subgoal, 10)), ("flow", smooth(&|r| r.flow, 10)), ("success", smooth(&|r| r.success_reward, 10))];
+    line_plot(&dir.join("rewards.png"), &rewards, &terms.map(|(n, p)| Series::new(n, p)))
 }
 

@@ -205,12 +205,13 @@ fn write_state(dir: &Path, state: &TrackerState) -> Result<()> {
 
 fn write_rows(path: &Path, rows: &[TrackerRow]) -> Result<()> {
     crate::io::write_csv(path, rows)?;
-    let mut series = vec![rows.iter().map(|r| (r.step as f64, r.loss)).collect::<Vec<_>>()];
+    let mut series = vec![crate::io::Series::new("training loss", rows.iter().map(|r| (r.step as f64, r.loss)).collect())];
     let val: Vec<(f64, f64)> = rows.iter().filter_map(|r| r.val_epe.map(|e| (r.step as f64, e))).collect();
     if !val.is_empty() {
-        series.push(val);
+        series.push(crate::io::Series::new("held-out end-point error (px)", val));
     }
-    crate::io::line_plot_png(&path.with_file_name("loss.png"), &series, true)
+    let plot = crate::io::Plot { title: "train-tracker", x_label: "step", y_label: "loss, error (log scale)", log_y: true, y_range: None };
+    crate::io::line_plot(&path.with_file_name("loss.png"), &plot, &series)
 }
 
 /// Trains a tracker on `dataset` into `dir` (resuming when it holds a run
