@@ -6,6 +6,7 @@
 mod config;
 pub mod correlation;
 pub mod data;
+pub mod eval;
 mod learned;
 pub mod metrics;
 pub mod model;
