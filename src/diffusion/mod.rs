@@ -4,6 +4,7 @@
 
 mod autoencoder;
 mod conditioning;
+mod eval;
 mod generator;
 mod model;
 mod motion;
@@ -13,6 +14,7 @@ mod unet;
 
 pub use autoencoder::{Autoencoder, AutoencoderConfig, AutoencoderOutput, Reconstruction};
 pub use conditioning::{tokenize, Conditioning, ConditioningConfig};
+pub use eval::{evaluate, EvalFlow};
 pub use generator::{FlowGenerator, GeneratedFlow};
 pub use model::{denormalise_flow, fill_static, image_tensor, normalise_flow, normalise_points, training_frames, Condition, Denoiser, FlowModelConfig};
 pub use motion::{MotionModule, MotionModuleConfig};

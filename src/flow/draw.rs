@@ -52,3 +52,8 @@ mod tests {
         assert_eq!(img.get_pixel(9, 12), &Rgb([0, 0, 0]));
     }
 }
+
+/// The (u, v) track of each of `points` over every frame of `flow`.
+pub fn point_tracks(flow: &super::Flow, points: &[usize]) -> Vec<Vec<(f32, f32)>> {
+    points.iter().map(|&p| (0..flow.t).map(|k| { let (u, v, _) = flow.at(k, p); (u, v) }).collect()).collect()
+}

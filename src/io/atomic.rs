@@ -60,3 +60,10 @@ pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
     f.file().write_all(bytes).with_context(|| format!("cannot write {}", path.as_ref().display()))?;
     f.commit()
 }
+
+/// Writes `img` to `path` as PNG, atomically.
+pub fn write_png(img: &image::RgbImage, path: &Path) -> Result<()> {
+    let mut buf = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut buf, image::ImageFormat::Png).with_context(|| format!("cannot encode {}", path.display()))?;
+    write_atomic(path, buf.get_ref())
+}

@@ -9,7 +9,7 @@ mod npz;
 mod plot;
 mod report;
 
-pub use atomic::{write_atomic, AtomicFile};
+pub use atomic::{write_atomic, write_png, AtomicFile};
 pub use commit::{recover, Commit};
 pub use csv::{read_csv, write_csv};
 pub use gif::write_gif;
