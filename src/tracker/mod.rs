@@ -12,6 +12,7 @@ pub mod metrics;
 pub mod model;
 mod oracle;
 pub mod train;
+pub mod video;
 pub mod window;
 
 pub use config::{AugmentConfig, TrackerConfig, TrackerModelConfig};
