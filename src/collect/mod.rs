@@ -120,6 +120,19 @@ pub struct CollectSummary {
     pub frames_per_s: f64,
 }
 
+impl CollectSummary {
+    /// A summary of `out` with the kept and dropped episodes of `records` counted.
+    fn counting(out: &Path, records: &[EpisodeRecord]) -> Self {
+        let mut s = Self { out: out.display().to_string(), ..Default::default() };
+        for r in records {
+            let key = format!("{}/{}", r.task, r.robot);
+            *s.kept.entry(key.clone()).or_default() += r.kept as usize;
+            *s.dropped.entry(key).or_default() += !r.kept as usize;
+        }
+        s
+    }
+}
+
 /// The (task, robot) pairs a config asks for, in a stable order.
 pub fn plan(cfg: &CollectConfig, seed: u64) -> Result<Vec<Job>> {
     let specs: Vec<&'static tasks::TaskSpec> = if cfg.tasks.iter().any(|t| t == "all") {
@@ -316,12 +329,7 @@ pub fn collect_shard(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &P
     let records: Vec<EpisodeRecord> = records.into_inner().unwrap().into_iter().map(|r| r.expect("every job has a record")).collect();
     write_manifest(cfg, seed, out, &jobs, &records)?;
 
-    let mut summary = CollectSummary { out: out.display().to_string(), ..Default::default() };
-    for r in &records {
-        let key = format!("{}/{}", r.task, r.robot);
-        *summary.kept.entry(key.clone()).or_default() += r.kept as usize;
-        *summary.dropped.entry(key).or_default() += !r.kept as usize;
-    }
+    let mut summary = CollectSummary::counting(out, &records);
     summary.episodes_run = todo.len();
     summary.episodes_resumed = resumed;
     summary.frames_rendered = frames.into_inner();
@@ -469,7 +477,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<CollectSummary> {
     let cfg = &whole.config;
     let jobs = plan(cfg, whole.seed)?;
     let out_episodes = out.join("episodes");
-    if out.join("collect.json").exists() || std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some()) {
+    if std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some()) {
         bail!("--out {} is not empty; merge into a new folder", out.display());
     }
     let mut records = Vec::with_capacity(jobs.len());
@@ -489,12 +497,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<CollectSummary> {
     }
     crate::io::write_atomic(out.join("collect.json"), serde_json::to_string_pretty(&whole)?.as_bytes())?;
     write_manifest(cfg, whole.seed, out, &jobs, &records)?;
-    let mut summary = CollectSummary { out: out.display().to_string(), ..Default::default() };
-    for r in &records {
-        let key = format!("{}/{}", r.task, r.robot);
-        *summary.kept.entry(key.clone()).or_default() += r.kept as usize;
-        *summary.dropped.entry(key).or_default() += !r.kept as usize;
-    }
+    let mut summary = CollectSummary::counting(out, &records);
     summary.episodes_resumed = records.len();
     summary.seconds = start.elapsed().as_secs_f64();
     Ok(summary)

@@ -335,13 +335,11 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
     let dataset_sha256 = crate::data::file_sha256(&dataset.join("manifest.json"))?;
     let resuming = state_path.exists();
     let mut state = if resuming {
-        let text = std::fs::read_to_string(&cfg_path).with_context(|| format!("{} has a state.json but no readable flow_config.json", dir.display()))?;
-        let old: TrainFlowConfig = serde_json::from_str(&text).with_context(|| format!("{}: not a train-flow config", cfg_path.display()))?;
+        let old: TrainFlowConfig = crate::io::read_json(&cfg_path, "train-flow config")?;
         if &old != cfg {
             bail!("{} was trained with another flow config; train into a new --out folder", dir.display());
         }
-        let text = std::fs::read_to_string(&state_path).with_context(|| format!("cannot read {}", state_path.display()))?;
-        let s: RunState = serde_json::from_str(&text).with_context(|| format!("{}: not a train-flow state", state_path.display()))?;
+        let s: RunState = crate::io::read_json(&state_path, "train-flow state")?;
         let trained = crate::data::TrainedOn { path: &s.dataset, sha256: s.dataset_sha256.as_deref(), episodes: s.train_episodes.iter().chain(&s.val_episodes).copied().max() };
         trained.ensure_same(dir, dataset, &dataset_sha256, ds.len())?;
         s
@@ -426,6 +424,11 @@ fn write_state(dir: &Path, state: &RunState) -> Result<()> {
 
 fn write_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
     crate::io::write_csv(path, rows)?;
+    plot_metrics(path, rows)
+}
+
+/// `loss.png` beside the metrics file `path`: each stage's loss, one after another.
+fn plot_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
     let stages: Vec<Stage> = rows.iter().map(|r| r.stage).fold(vec![], |mut v, s| {
         if !v.contains(&s) {
             v.push(s)
@@ -495,7 +498,7 @@ impl StageRun<'_> {
             crate::io::write_csv(&stage.join("metrics.csv"), rows)?;
             write_state(stage, state)?;
             commit.finish()?;
-            write_metrics(&self.dir.join("metrics.csv"), rows)?;
+            plot_metrics(&self.dir.join("metrics.csv"), rows)?;
         }
         Ok(())
     }

@@ -26,7 +26,7 @@ use super::flow_env::{FlowEnv, StepOut};
 use super::replay::{Batch, Episode, Replay};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
-use crate::io::{line_plot, read_csv, recover, write_atomic, write_csv, Commit, Plot, Report, Series};
+use crate::io::{line_plot, read_csv, read_json, recover, write_atomic, write_csv, Commit, Plot, Report, Series};
 use crate::nn::{device, ComputeDevice};
 
 /// Which starts `eval` runs a policy from.
@@ -216,15 +216,13 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     recover(dir)?;
     let mut state = RlState::default();
     if state_path.exists() {
-        let old: RunConfig = serde_json::from_str(&std::fs::read_to_string(&cfg_path).with_context(|| format!("cannot read {}", cfg_path.display()))?)
-            .with_context(|| format!("{}: not a train-rl config", cfg_path.display()))?;
+        let old: RunConfig = read_json(&cfg_path, "train-rl config")?;
         // `overlap` changes where an update runs, not what it computes.
         let same = |c: &RunConfig| RunConfig { seed: c.seed, rl: RlConfig { overlap: true, ..c.rl.clone() } };
         if same(&old) != same(&run_cfg) {
             bail!("{} holds a run with another config; use a new --out folder (or delete it)", dir.display());
         }
-        let text = std::fs::read_to_string(&state_path).with_context(|| format!("cannot read {}", state_path.display()))?;
-        state = serde_json::from_str(&text).with_context(|| format!("{}: not a train-rl state", state_path.display()))?;
+        state = read_json(&state_path, "train-rl state")?;
     }
     // The flow model and the task are checked before anything is written.
     let mut env = make_env(cfg, kind, seed)?;

@@ -203,8 +203,8 @@ fn write_state(dir: &Path, state: &TrackerState) -> Result<()> {
     crate::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())
 }
 
-fn write_rows(path: &Path, rows: &[TrackerRow]) -> Result<()> {
-    crate::io::write_csv(path, rows)?;
+/// `loss.png` beside the metrics file `path` (the rows themselves are committed with the checkpoint).
+fn plot_rows(path: &Path, rows: &[TrackerRow]) -> Result<()> {
     let mut series = vec![crate::io::Series::new("training loss", rows.iter().map(|r| (r.step as f64, r.loss)).collect())];
     let val: Vec<(f64, f64)> = rows.iter().filter_map(|r| r.val_epe.map(|e| (r.step as f64, e))).collect();
     if !val.is_empty() {
@@ -227,14 +227,11 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     crate::io::recover(dir)?;
     let dataset_sha256 = crate::data::file_sha256(&dataset.join("manifest.json"))?;
     let mut state = if dir.join("state.json").exists() {
-        let text = std::fs::read_to_string(&cfg_path).with_context(|| format!("{} has a state.json but no readable tracker_config.json", dir.display()))?;
-        let old: TrackerConfig = serde_json::from_str(&text).with_context(|| format!("{}: not a train-tracker config", cfg_path.display()))?;
+        let old: TrackerConfig = crate::io::read_json(&cfg_path, "train-tracker config")?;
         if &old != cfg {
             bail!("{} was trained with another tracker config; train into a new --out folder", dir.display());
         }
-        let state_path = dir.join("state.json");
-        let text = std::fs::read_to_string(&state_path).with_context(|| format!("cannot read {}", state_path.display()))?;
-        let s: TrackerState = serde_json::from_str(&text).with_context(|| format!("{}: not a train-tracker state", state_path.display()))?;
+        let s: TrackerState = crate::io::read_json(&dir.join("state.json"), "train-tracker state")?;
         let trained = crate::data::TrainedOn { path: &s.dataset, sha256: s.dataset_sha256.as_deref(), episodes: s.train_episodes.iter().chain(&s.val_episodes).copied().max() };
         trained.ensure_same(dir, dataset, &dataset_sha256, ds.len())?;
         s
@@ -315,7 +312,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
             crate::io::write_csv(&stage.join("metrics.csv"), &rows)?;
             write_state(stage, &state)?;
             commit.finish()?;
-            write_rows(&metrics_path, &rows)?;
+            plot_rows(&metrics_path, &rows)?;
         }
     }
     bar.finish_and_clear();
