@@ -204,12 +204,12 @@ fn same_checkpoint(a: &Path, b: &Path) {
     }
 }
 
-const CHECKPOINT_FILES: [&str; 10] = [
+const CHECKPOINT_FILES: [&str; 9] = [
     "actor.safetensors",
     "critic.safetensors",
     "critic_target.safetensors",
-    "actor_optim.bpk",
-    "critic_optim.bpk",
+    // Adam's moments of the CPU's dense learner (burn's learner writes *_optim.bpk).
+    "optim.safetensors",
     "replay.npz",
     "eval.csv",
     "best/best.json",

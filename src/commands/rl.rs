@@ -228,9 +228,14 @@ pub fn bench_rl(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDev
     let mut rows = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     for (name, c) in [("quickstart", cfg), ("paper", paper)] {
-        for pixels in [false, true] {
+        // The CPU's dense learner and burn's graph on the same shapes (pixels: burn only).
+        let learners = [(false, rl::LearnerKind::for_device(kind)), (false, rl::LearnerKind::Burn), (true, rl::LearnerKind::Burn)];
+        for (i, (pixels, learner)) in learners.into_iter().enumerate() {
+            if i == 1 && learner == learners[0].1 {
+                continue;
+            }
             let (obs_dim, px) = if pixels { (3 * c.pixels_size * c.pixels_size, Some((3, c.pixels_size))) } else { (40, None) };
-            let ac = rl::AgentConfig { obs_dim, pixels: px, action_dim: 7, feature_dim: c.feature_dim, hidden_dim: c.hidden_dim, lr: c.lr, critic_tau: c.critic_tau, std_clip: c.std_clip, shift_pad: c.shift_pad, seed: 0 };
+            let ac = rl::AgentConfig { obs_dim, pixels: px, action_dim: 7, feature_dim: c.feature_dim, hidden_dim: c.hidden_dim, lr: c.lr, critic_tau: c.critic_tau, std_clip: c.std_clip, shift_pad: c.shift_pad, seed: 0, learner };
             let mut agent = Agent::new(ac, &dev);
             let mut replay = rl::Replay::new(obs_dim, pixels, 7, 10_000);
             let obs = || if pixels { rl::Obs::Pixels(vec![128; obs_dim]) } else { rl::Obs::Vector(vec![0.1; obs_dim]) };
@@ -246,8 +251,12 @@ pub fn bench_rl(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDev
                 agent.update(&b, 0.2, &mut rng);
                 n += 1;
             }
-            let kind = if pixels { "pixels 84 px" } else { "vector obs" };
-            rows.push(BenchRow { what: format!("{name} update ({kind}, hidden {}, batch {})", c.hidden_dim, c.batch), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "updates/s" });
+            let what = match (pixels, learner) {
+                (true, _) => "pixels 84 px, burn",
+                (false, rl::LearnerKind::Dense) => "vector obs, dense",
+                (false, rl::LearnerKind::Burn) => "vector obs, burn graph",
+            };
+            rows.push(BenchRow { what: format!("{name} update ({what}, hidden {}, batch {})", c.hidden_dim, c.batch), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "updates/s" });
             show(rows.last(), json);
         }
     }
@@ -273,7 +282,7 @@ pub fn bench_rl(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDev
         // Whole agent steps as train-rl takes them: act, then the environment
         // step and one update, in turn or side by side (`rl.overlap`).
         for overlap in [false, true] {
-            let mut agent = Agent::new(rl::agent_config(cfg, &env, 0), &dev);
+            let mut agent = Agent::new(rl::agent_config(cfg, &env, 0, kind), &dev);
             let (obs_dim, px) = env.obs_spec();
             let mut replay = rl::Replay::new(obs_dim, px.is_some(), env.action_dim(), 10_000);
             let mut obs = env.reset(0, 0)?;

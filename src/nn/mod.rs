@@ -5,6 +5,7 @@
 
 mod attention;
 mod checkpoint;
+pub mod dense;
 mod device;
 mod embedding;
 mod lora;

@@ -16,6 +16,7 @@ use serde::Serialize;
 use std::path::Path;
 
 use super::networks::{Actor, Critic, Encoder};
+use super::dense_learner::{batch_obs, module_params, with_module_params, DenseActor, DenseCritic, DenseLearner};
 use super::obs_norm::ObsNorm;
 use super::replay::{Batch, Obs};
 use crate::nn::{load_module as load, load_optimizer, save_module as save, save_optimizer, with_stable_ids};
@@ -36,6 +37,28 @@ pub struct AgentConfig {
     pub shift_pad: usize,
     /// Seed of the initial weights.
     pub seed: u64,
+    /// Who computes the updates (vector observations only; pixels always use burn).
+    pub learner: LearnerKind,
+}
+
+/// How the learner's updates are computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LearnerKind {
+    /// burn's autodiff graph on the configured device (GPU builds, pixels).
+    Burn,
+    /// Hand-written gradients on the CPU (`dense_learner.rs`): the same
+    /// update in a fraction of the time at DrQ-v2's sizes.
+    Dense,
+}
+
+impl LearnerKind {
+    /// Dense on the CPU, burn on a GPU.
+    pub fn for_device(kind: crate::nn::ComputeDevice) -> Self {
+        match kind {
+            crate::nn::ComputeDevice::Flex => LearnerKind::Dense,
+            _ => LearnerKind::Burn,
+        }
+    }
 }
 
 /// The encoder (pixels only) and the critic, trained together by the critic loss.
@@ -78,9 +101,31 @@ pub struct Agent {
     /// Frozen statistics that vector observations are normalised with
     /// before every network sees them (`rl.obs_norm`).
     obs_norm: Option<ObsNorm>,
+    /// The weights and optimisers when the dense learner computes the
+    /// updates; the burn modules above then only carry them to and from disk.
+    dense: Option<DenseLearner>,
 }
 
 const ACTION_EPS: f64 = 1e-6;
+/// Adam's state of the dense learner (both networks).
+const DENSE_OPTIM_FILE: &str = "optim.safetensors";
+
+/// The dense learner with the burn networks' weights.
+fn dense_from(cfg: &AgentConfig, qnet: &QNet, actor: &Actor, target: &Critic) -> Result<DenseLearner> {
+    let critic = DenseCritic::from_params(&module_params(qnet), "critic.", cfg)?;
+    let target = DenseCritic::from_params(&module_params(target), "", cfg)?;
+    let actor = DenseActor::from_params(&module_params(actor), cfg)?;
+    Ok(DenseLearner::new(actor, critic, target, cfg))
+}
+
+/// The burn networks with the dense learner's weights (for the checkpoint files).
+fn dense_to_modules(d: &DenseLearner, qnet: &QNet, actor: &Actor, target: &Critic) -> Result<(QNet, Actor, Critic)> {
+    let critic = d.critic.named().into_iter().map(|(n, t)| (format!("critic.{n}"), t)).collect();
+    let qnet = with_module_params(qnet.clone(), &critic)?;
+    let actor = with_module_params(actor.clone(), &d.actor.named().into_iter().collect())?;
+    let target = with_module_params(target.clone(), &d.target.named().into_iter().collect())?;
+    Ok((qnet, actor, target))
+}
 
 impl Agent {
     /// A fresh learner on `device` (an autodiff device is made from it).
@@ -100,7 +145,13 @@ impl Agent {
         // Ids from paths, so that a saved optimiser state finds its parameters in a new process.
         let qnet = with_stable_ids(QNet { encoder, critic }, "qnet");
         let (actor, target) = (with_stable_ids(actor, "actor"), with_stable_ids(target, "critic_target"));
-        Self { cfg, device, qnet, actor, target, critic_opt: opt(), actor_opt: opt(), obs_norm: None }
+        let dense = (cfg.pixels.is_none() && cfg.learner == LearnerKind::Dense).then(|| dense_from(&cfg, &qnet, &actor, &target).expect("the dense learner mirrors the burn networks"));
+        Self { cfg, device, qnet, actor, target, critic_opt: opt(), actor_opt: opt(), obs_norm: None, dense }
+    }
+
+    /// The vector observations of `obs`, normalised when the statistics are set.
+    fn obs_values(&self, obs: &Obs) -> Vec<f32> {
+        batch_obs(obs, self.obs_norm.as_ref())
     }
 
     fn obs_tensor(&self, obs: &Obs, rows: usize, augment: Option<&mut ChaCha8Rng>) -> Tensor<2> {
@@ -121,9 +172,14 @@ impl Agent {
     /// The action for one observation: the mean (`std` = 0), or the mean
     /// plus Gaussian noise of `std`, within [-1, 1].
     pub fn act(&self, obs: &Obs, std: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
-        let x = self.obs_tensor(obs, 1, None).detach();
-        let repr = self.qnet.encode(x, self.cfg.pixels);
-        let mu: Vec<f32> = self.actor.forward(repr).into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 actions");
+        let mu: Vec<f32> = match &self.dense {
+            Some(d) => d.act(&self.obs_values(obs), 1),
+            None => {
+                let x = self.obs_tensor(obs, 1, None).detach();
+                let repr = self.qnet.encode(x, self.cfg.pixels);
+                self.actor.forward(repr).into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 actions")
+            }
+        };
         if std <= 0.0 {
             return mu;
         }
@@ -149,6 +205,10 @@ impl Agent {
 
     /// One update of the critic (and encoder), the actor and the target.
     pub fn update(&mut self, batch: &Batch, std: f64, rng: &mut ChaCha8Rng) -> UpdateMetrics {
+        if self.dense.is_some() {
+            let (obs, next) = (self.obs_values(&batch.obs), self.obs_values(&batch.next_obs));
+            return self.dense.as_mut().expect("dense").update(batch, &obs, &next, std, rng);
+        }
         let (critic, repr) = self.update_critic(batch, std, rng);
         let actor_loss = self.update_actor(repr, std, rng);
         self.update_target();
@@ -227,6 +287,12 @@ impl Agent {
         if let Some(n) = &self.obs_norm {
             n.save(dir)?;
         }
+        if let Some(d) = &self.dense {
+            let (qnet, actor, target) = dense_to_modules(d, &self.qnet, &self.actor, &self.target)?;
+            save(&qnet.valid(), &dir.join("critic.safetensors"))?;
+            save(&actor.valid(), &dir.join("actor.safetensors"))?;
+            return save(&target.valid(), &dir.join("critic_target.safetensors"));
+        }
         save(&self.qnet.clone().valid(), &dir.join("critic.safetensors"))?;
         save(&self.actor.clone().valid(), &dir.join("actor.safetensors"))?;
         save(&self.target.clone().valid(), &dir.join("critic_target.safetensors"))
@@ -235,6 +301,9 @@ impl Agent {
     /// Writes Adam's moments of the critic (with the encoder) and the actor
     /// to `dir`, for `load_optimizers` to continue from.
     pub fn save_optimizers(&self, dir: &Path) -> Result<()> {
+        if let Some(d) = &self.dense {
+            return d.save_optimizers(&dir.join(DENSE_OPTIM_FILE));
+        }
         save_optimizer(&self.critic_opt, &dir.join("critic_optim.bpk"))?;
         save_optimizer(&self.actor_opt, &dir.join("actor_optim.bpk"))
     }
@@ -242,6 +311,13 @@ impl Agent {
     /// Reads the moments `save_optimizers` wrote (a resumed run's next
     /// update is then the one an uninterrupted run makes).
     pub fn load_optimizers(&mut self, dir: &Path) -> Result<()> {
+        if let Some(d) = &mut self.dense {
+            let path = dir.join(DENSE_OPTIM_FILE);
+            if !path.is_file() && dir.join("critic_optim.bpk").is_file() {
+                bail!("{}: the run was trained with burn's learner (a GPU build); resume it with the same --device", dir.display());
+            }
+            return d.load_optimizers(&path);
+        }
         self.critic_opt = load_optimizer(self.critic_opt.clone(), &dir.join("critic_optim.bpk"))?;
         self.actor_opt = load_optimizer(self.actor_opt.clone(), &dir.join("actor_optim.bpk"))?;
         Ok(())
@@ -256,11 +332,18 @@ impl Agent {
         if self.cfg.pixels.is_none() {
             self.obs_norm = ObsNorm::load(dir, self.cfg.obs_dim)?;
         }
+        if let Some(d) = &mut self.dense {
+            let fresh = dense_from(&self.cfg, &self.qnet, &self.actor, &self.target)?;
+            (d.actor, d.critic, d.target) = (fresh.actor, fresh.critic, fresh.target);
+        }
         Ok(())
     }
 
     /// Whether every weight is finite (a NaN guard for checkpoints).
     pub fn is_finite(&self) -> bool {
+        if let Some(d) = &self.dense {
+            return d.is_finite();
+        }
         let m = self.actor.clone().valid();
         let q = self.qnet.clone().valid();
         finite(&m) && finite(&q)
@@ -326,7 +409,7 @@ mod tests {
     }
 
     fn agent(seed: u64) -> Agent {
-        let cfg = AgentConfig { obs_dim: 3, pixels: None, action_dim: 2, feature_dim: 4, hidden_dim: 8, lr: 1e-2, critic_tau: 0.01, std_clip: 0.3, shift_pad: 0, seed };
+        let cfg = AgentConfig { obs_dim: 3, pixels: None, action_dim: 2, feature_dim: 4, hidden_dim: 8, lr: 1e-2, critic_tau: 0.01, std_clip: 0.3, shift_pad: 0, seed, learner: LearnerKind::Burn };
         Agent::new(cfg, &device(ComputeDevice::Flex, seed).unwrap())
     }
 
@@ -419,6 +502,108 @@ mod tests {
         let obs = Obs::Vector(vec![0.3, -0.1, 0.2]);
         assert_eq!(a.act(&obs, 0.0, &mut rng), a.act(&obs, 0.0, &mut rng));
         assert!(a.act(&obs, 5.0, &mut rng).iter().all(|v| v.abs() <= 1.0));
+    }
+
+    fn agent_with(seed: u64, learner: LearnerKind, hidden: usize) -> Agent {
+        let cfg = AgentConfig { obs_dim: 6, pixels: None, action_dim: 3, feature_dim: 5, hidden_dim: hidden, lr: 1e-3, critic_tau: 0.05, std_clip: 0.3, shift_pad: 0, seed, learner };
+        Agent::new(cfg, &device(ComputeDevice::Flex, seed).unwrap())
+    }
+
+    /// A batch of `n` transitions with varied observations, actions and ends.
+    fn wide_batch(n: usize, salt: u64) -> Batch {
+        let mut rng = ChaCha8Rng::seed_from_u64(salt);
+        let mut draw = |k: usize, lo: f32, hi: f32| -> Vec<f32> { (0..k).map(|_| rng.random_range(lo..hi)).collect() };
+        Batch {
+            obs: Obs::Vector(draw(n * 6, -2.0, 2.0)),
+            action: draw(n * 3, -1.0, 1.0),
+            reward: draw(n, -1.0, 2.0),
+            discount: (0..n).map(|i| if i % 5 == 0 { 0.0 } else { 0.99f32.powi(3) }).collect(),
+            next_obs: Obs::Vector(draw(n * 6, -2.0, 2.0)),
+            size: n,
+        }
+    }
+
+    /// The networks as the checkpoint files hold them, by file.
+    fn saved(a: &Agent, dir: &Path) -> Vec<Vec<f32>> {
+        std::fs::create_dir_all(dir).unwrap();
+        a.save(dir).unwrap();
+        ["critic.safetensors", "actor.safetensors", "critic_target.safetensors"].iter().map(|f| {
+            let bytes = std::fs::read(dir.join(f)).unwrap();
+            let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+            let mut names: Vec<String> = st.names().into_iter().map(str::to_string).collect();
+            names.sort();
+            names.iter().flat_map(|n| f32_values(st.tensor(n).unwrap().data()).collect::<Vec<_>>()).collect()
+        }).collect()
+    }
+
+    /// The dense learner is burn's learner computed by hand: from the same
+    /// seed, twenty updates on the same batches and draws give the same
+    /// networks (to float rounding), the same losses, and checkpoint files
+    /// that either learner reads.
+    #[test]
+    fn the_dense_learner_makes_burns_updates() {
+        let dir = tempfile_dir("dense-vs-burn");
+        let (mut burn, mut dense) = (agent_with(11, LearnerKind::Burn, 32), agent_with(11, LearnerKind::Dense, 32));
+        assert!(dense.dense.is_some() && burn.dense.is_none());
+        assert_eq!(saved(&burn, &dir.join("b0")), saved(&dense, &dir.join("d0")), "the initial weights differ");
+        let (mut rb, mut rd) = (ChaCha8Rng::seed_from_u64(12), ChaCha8Rng::seed_from_u64(12));
+        for k in 0..20 {
+            let batch = wide_batch(64, 100 + k);
+            let (mb, md) = (burn.update(&batch, 0.3, &mut rb), dense.update(&batch, 0.3, &mut rd));
+            for (what, x, y) in [("critic loss", mb.critic_loss, md.critic_loss), ("actor loss", mb.actor_loss, md.actor_loss), ("Q", mb.q, md.q), ("target Q", mb.target_q, md.target_q)] {
+                assert!((x - y).abs() <= 1e-5 * (1.0 + x.abs()), "update {k}: {what} {x} (burn) against {y} (dense)");
+            }
+        }
+        let (b, d) = (saved(&burn, &dir.join("b")), saved(&dense, &dir.join("d")));
+        for (file, (wb, wd)) in ["critic", "actor", "critic_target"].iter().zip(b.iter().zip(&d)) {
+            let worst = wb.iter().zip(wd).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+            // Measured: 3e-8 (float rounding); a gradient 5% too large gives 1.2e-4.
+            assert!(worst < 1e-6, "{file}: weights differ by up to {worst} after 20 updates");
+        }
+        // The dense learner moved: the comparison is not of two untouched networks.
+        assert_ne!(saved(&dense, &dir.join("d1"))[1], saved(&agent_with(11, LearnerKind::Dense, 32), &dir.join("d2"))[1]);
+        // burn's learner reads the dense learner's files and acts the same.
+        let mut back = agent_with(99, LearnerKind::Burn, 32);
+        back.load(&dir.join("d")).unwrap();
+        let obs = Obs::Vector(vec![0.3, -0.1, 0.2, 1.0, -1.5, 0.0]);
+        let (x, y) = (back.act(&obs, 0.0, &mut rb), dense.act(&obs, 0.0, &mut rd));
+        assert!(x.iter().zip(&y).all(|(x, y)| (x - y).abs() < 1e-5), "{x:?} against {y:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A dense learner saved and read back (networks and Adam's moments)
+    /// makes the next updates of one that never stopped, bit for bit.
+    #[test]
+    fn a_dense_learner_resumes_exactly() {
+        let dir = tempfile_dir("dense-resume");
+        let mut a = agent_with(21, LearnerKind::Dense, 16);
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        for k in 0..5 {
+            a.update(&wide_batch(32, k), 0.2, &mut rng);
+        }
+        a.save(&dir).unwrap();
+        a.save_optimizers(&dir).unwrap();
+        let mut b = agent_with(21, LearnerKind::Dense, 16);
+        b.load(&dir).unwrap();
+        b.load_optimizers(&dir).unwrap();
+        let mut rng_b = rng.clone();
+        for k in 5..8 {
+            let batch = wide_batch(32, k);
+            assert_eq!(a.update(&batch, 0.2, &mut rng), b.update(&batch, 0.2, &mut rng_b), "update {k}");
+        }
+        assert_eq!(a.dense, b.dense, "the resumed learner drifted");
+        // Saving twice gives the same bytes.
+        b.save_optimizers(&dir).unwrap();
+        let first = std::fs::read(dir.join(DENSE_OPTIM_FILE)).unwrap();
+        b.save_optimizers(&dir).unwrap();
+        assert!(first == std::fs::read(dir.join(DENSE_OPTIM_FILE)).unwrap(), "two saves of one state differ");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn tempfile_dir(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("genflow-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
     }
 
     #[test]

@@ -6,6 +6,7 @@
 mod agent;
 mod config;
 mod curriculum;
+mod dense_learner;
 mod flow_env;
 mod networks;
 mod noise;
@@ -16,7 +17,7 @@ mod reward;
 mod seeds;
 mod train;
 
-pub use agent::{random_shift, Agent, AgentConfig, UpdateMetrics};
+pub use agent::{random_shift, Agent, AgentConfig, LearnerKind, UpdateMetrics};
 pub use curriculum::DemoCurriculum;
 pub use config::{ActionSpace, KEYPOINT_CHOICES, FlowClock, FlowSource, NoiseConfig, ObsKind, ObsNormKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
 pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};

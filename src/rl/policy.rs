@@ -33,7 +33,7 @@ pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) 
     }
     let env = make_env(&cfg.rl, kind, cfg.seed)?;
     let dev = crate::nn::device(kind, cfg.seed)?;
-    let mut agent = Agent::new(agent_config(&cfg.rl, &env, cfg.seed), &dev);
+    let mut agent = Agent::new(agent_config(&cfg.rl, &env, cfg.seed, kind), &dev);
     let chosen = chosen_policy(dir, &cfg.rl)?;
     agent.load(&chosen.dir)?;
     // Networks trained past the seed frames learned on normalised observations.

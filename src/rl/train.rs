@@ -158,7 +158,8 @@ fn expert_length(cfg: &RlConfig, generator: Option<&FlowGenerator>) -> usize {
     (lengths.iter().sum::<usize>() as f64 / lengths.len() as f64).round().max(1.0) as usize
 }
 
-pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64) -> AgentConfig {
+/// The learner's sizes and rates for `env`, computed on `kind` (the dense learner on the CPU).
+pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64, kind: ComputeDevice) -> AgentConfig {
     let (obs_dim, pixels) = env.obs_spec();
     AgentConfig {
         obs_dim,
@@ -171,6 +172,7 @@ pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64) -> AgentConfig {
         std_clip: cfg.std_clip,
         shift_pad: cfg.shift_pad,
         seed,
+        learner: super::agent::LearnerKind::for_device(kind),
     }
 }
 
@@ -231,7 +233,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         write_atomic(&cfg_path, serde_json::to_string_pretty(&run_cfg)?.as_bytes())?;
     }
     let dev = device(kind, seed)?;
-    let mut agent = Agent::new(agent_config(cfg, &env, seed), &dev);
+    let mut agent = Agent::new(agent_config(cfg, &env, seed, kind), &dev);
     let (obs_dim, pixels) = env.obs_spec();
     let mut replay = Replay::new(obs_dim, pixels.is_some(), env.action_dim(), cfg.replay_capacity);
     let mut rows: Vec<EpisodeRow> = read_csv(&dir.join("train.csv"))?;
