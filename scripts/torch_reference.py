@@ -7,12 +7,13 @@ update), at the shapes genflow measures. Optional; never part of the tests.
 Install its one dependency in a throwaway virtual environment:
 
     python3 -m venv /tmp/torch-venv
-    /tmp/torch-venv/bin/pip install --no-deps torch numpy
+    /tmp/torch-venv/bin/pip install torch numpy
     /tmp/torch-venv/bin/python scripts/torch_reference.py --threads 2
 
-(`--no-deps` skips the CUDA libraries the PyPI wheel asks for; the CPU
-path runs without them.) Run it right beside `genflow bench rl` on the same
-machine: only the ratio of the two means anything.
+(PyPI's Linux wheel pulls in about 3 GB of CUDA libraries, which `import
+torch` loads even on a CPU-only machine; the measurement uses the CPU.) Run
+it right beside `genflow bench rl` on the same machine, alternating a few
+rounds: only the ratio of the two means anything.
 """
 import argparse
 import time

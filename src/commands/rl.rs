@@ -279,10 +279,54 @@ pub fn bench_rl(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDev
         }
         rows.push(BenchRow { what: format!("env steps with tracking and reward ({} on {})", cfg.task, cfg.robot), per_s: steps as f64 / t0.elapsed().as_secs_f64(), unit: "env steps/s" });
         show(rows.last(), json);
+        // The parts of an agent step, each alone: the robot's IK and the
+        // physics without the flow env around them, acting, and sampling.
+        let mut bare = crate::env::Env::new(&cfg.task, cfg.robot)?;
+        bare.reset(0)?;
+        let full = vec![0.1f64; bare.robot().action_dim()];
+        let (t0, mut steps) = (Instant::now(), 0usize);
+        while t0.elapsed().as_secs_f64() < seconds {
+            bare.step(&full)?;
+            steps += 1;
+            if steps % cfg.episode_steps == 0 {
+                bare.reset(0)?;
+            }
+        }
+        rows.push(BenchRow { what: format!("  of which the robot, its IK and the physics ({} on {})", cfg.task, cfg.robot), per_s: steps as f64 / t0.elapsed().as_secs_f64(), unit: "env steps/s" });
+        show(rows.last(), json);
+        let agent = Agent::new(rl::agent_config(cfg, &env, 0, kind), &dev);
+        let obs = env.reset(0, 0)?;
+        let (t0, mut n) = (Instant::now(), 0usize);
+        while t0.elapsed().as_secs_f64() < seconds.min(1.0) || n < 2 {
+            std::hint::black_box(agent.act(&obs, 0.2, &mut rng));
+            n += 1;
+        }
+        rows.push(BenchRow { what: "act: one observation through the actor".into(), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "actions/s" });
+        show(rows.last(), json);
+        let (obs_dim, px) = env.obs_spec();
+        let mut replay = rl::Replay::new(obs_dim, px.is_some(), env.action_dim(), 100_000);
+        for _ in 0..20 {
+            let mut e = rl::Episode::new(&obs);
+            for _ in 0..cfg.episode_steps / cfg.action_repeat {
+                e.push(&a, 0.1, &obs);
+            }
+            replay.add(e);
+        }
+        let (t0, mut n) = (Instant::now(), 0usize);
+        while t0.elapsed().as_secs_f64() < seconds.min(1.0) || n < 2 {
+            std::hint::black_box(replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng));
+            n += 1;
+        }
+        rows.push(BenchRow { what: format!("replay sample (batch {}, {}-step)", cfg.batch, cfg.nstep), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "batches/s" });
+        show(rows.last(), json);
         // Whole agent steps as train-rl takes them: act, then the environment
         // step and one update, in turn or side by side (`rl.overlap`).
-        for overlap in [false, true] {
-            let mut agent = Agent::new(rl::agent_config(cfg, &env, 0, kind), &dev);
+        let mut loops = vec![(rl::LearnerKind::for_device(kind), false), (rl::LearnerKind::for_device(kind), true)];
+        if loops[0].0 != rl::LearnerKind::Burn {
+            loops.push((rl::LearnerKind::Burn, true));
+        }
+        for (learner, overlap) in loops {
+            let mut agent = Agent::new(rl::AgentConfig { learner, ..rl::agent_config(cfg, &env, 0, kind) }, &dev);
             let (obs_dim, px) = env.obs_spec();
             let mut replay = rl::Replay::new(obs_dim, px.is_some(), env.action_dim(), 10_000);
             let mut obs = env.reset(0, 0)?;
@@ -296,17 +340,39 @@ pub fn bench_rl(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDev
             }
             replay.add(e);
             let t0 = Instant::now();
-            let mut frames = 0;
+            let (mut frames, mut agent_steps) = (0, 0);
+            // In turn, each part's share of the loop's time: the env step, the update, the rest.
+            let (mut in_env, mut in_update) = (0.0, 0.0);
             while t0.elapsed().as_secs_f64() < seconds || frames == 0 {
                 let action = agent.act(&obs, 0.2, &mut rng);
                 let batch = replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng);
-                let out = rl::step_and_update(&mut env, &action, &mut agent, Some(&batch), 0.2, &mut rng, overlap).0?;
+                let out = if overlap {
+                    rl::step_and_update(&mut env, &action, &mut agent, Some(&batch), 0.2, &mut rng, true).0?
+                } else {
+                    let t = Instant::now();
+                    let out = env.step(&action)?;
+                    in_env += t.elapsed().as_secs_f64();
+                    let t = Instant::now();
+                    agent.update(&batch, 0.2, &mut rng);
+                    in_update += t.elapsed().as_secs_f64();
+                    out
+                };
                 frames += out.env_steps;
+                agent_steps += 1;
                 obs = if out.done { env.reset(0, 0)? } else { out.obs };
             }
+            let total = t0.elapsed().as_secs_f64();
             let how = if overlap { "side by side" } else { "in turn" };
-            rows.push(BenchRow { what: format!("agent steps: act, env step and update {how} (hidden {})", cfg.hidden_dim), per_s: frames as f64 / t0.elapsed().as_secs_f64(), unit: "frames/s" });
+            let by = if learner == rl::LearnerKind::Burn { "burn graph" } else { "dense" };
+            rows.push(BenchRow { what: format!("agent steps: act, env step and update {how} ({by}, hidden {})", cfg.hidden_dim), per_s: frames as f64 / total, unit: "frames/s" });
             show(rows.last(), json);
+            if !overlap {
+                let per_step = |s: f64| 1e3 * s / agent_steps as f64;
+                for (part, secs) in [("the env step", in_env), ("the update", in_update), ("acting, sampling and resets", total - in_env - in_update)] {
+                    rows.push(BenchRow { what: format!("  of which {part}"), per_s: per_step(secs), unit: "ms per agent step" });
+                    show(rows.last(), json);
+                }
+            }
         }
     } else {
         eprintln!("env steps with the reward: skipped (give --flow-checkpoint or set rl.flow_checkpoint)");
