@@ -176,11 +176,8 @@ pub fn tanh_backward(y: &[f32], dy: &mut [f32]) {
 
 /// dy where y > 0, else 0, in place on `dy`, for y = relu(x).
 pub fn relu_backward(y: &[f32], dy: &mut [f32]) {
-    dy.iter_mut().zip(y).for_each(|(d, &y)| {
-        if y <= 0.0 {
-            *d = 0.0
-        }
-    });
+    // A select, not a conditional store, so that it vectorises.
+    dy.iter_mut().zip(y).for_each(|(d, &y)| *d = if y <= 0.0 { 0.0 } else { *d });
 }
 
 /// Adam with bias correction, the same arithmetic as burn's `Adam` (its
