@@ -146,6 +146,7 @@ pub struct FlowBench {
 /// generated flow, at the quickstart and (with `paper`) the paper sizes,
 /// on synthetic batches of the right shapes.
 pub fn flow(steps: usize, paper: bool, json: bool) -> Result<FlowBench> {
+    use burn::module::Module;
     use burn::optim::{AdamWConfig, GradientsParams};
     use burn::tensor::{Distribution, Tensor};
     let mut configs = vec![("quickstart", crate::config::Config::quickstart())];
@@ -178,11 +179,14 @@ pub fn flow(steps: usize, paper: bool, json: bool) -> Result<FlowBench> {
             ae = opt.step(1e-4, ae, g);
         }
         out.training.push(FlowBenchRow { config: name, stage: "vae", batch: b, steps_per_s: rate(steps, start) });
-        // Denoiser, single frames (spatial) and sequences (motion).
-        for (stage, frames, motion, b) in [("spatial", 1, false, cfg.flow.spatial.batch), ("motion", t, true, cfg.flow.motion.batch)] {
+        // Denoiser: single frames (spatial), sequences with the spatial base
+        // frozen (motion), and sequences with everything trained (joint).
+        let stages = [("spatial", 1, false, cfg.flow.spatial.batch), ("motion", t, true, cfg.flow.motion.batch), ("joint", t, true, cfg.flow.joint.batch)];
+        for (stage, frames, motion, b) in stages {
             let mut den = m.init_denoiser(size, &ad);
-            if motion {
+            if stage == "motion" {
                 den.unet = den.unet.freeze_spatial();
+                den.conditioning = den.conditioning.no_grad();
             }
             let mut opt = AdamWConfig::new().init();
             let conds: Vec<&crate::diffusion::Condition> = (0..b).map(|_| &cond).collect();

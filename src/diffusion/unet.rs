@@ -98,12 +98,12 @@ impl UNetConfig {
 }
 
 impl TransformerBlock {
-    /// x: [N, C, H, W]; context: [N, M, D].
-    fn forward(&self, x: Tensor<4>, context: Tensor<3>) -> Tensor<4> {
+    /// x: [N, C, H, W] (N = B * frames); context: [B, M, D], one per item.
+    fn forward(&self, x: Tensor<4>, context: Tensor<3>, frames: usize) -> Tensor<4> {
         let [n, c, h, w] = x.dims();
         let t = x.clone().reshape([n, c, h * w]).swap_dims(1, 2);
         let t = t.clone() + self.self_attention.forward(self.norm1.forward(t), None);
-        let t = t.clone() + self.cross_attention.forward(self.norm2.forward(t), Some(context));
+        let t = t.clone() + self.cross_attention.forward_shared(self.norm2.forward(t), context, frames);
         let t = t.clone() + self.ff_out.forward(gelu(self.ff_in.forward(self.norm3.forward(t))));
         t.swap_dims(1, 2).reshape([n, c, h, w])
     }
@@ -111,7 +111,8 @@ impl TransformerBlock {
 
 impl Level {
     fn forward(&self, x: Tensor<4>, emb: Tensor<2>, context: Tensor<3>, batch: usize, motion: bool) -> Tensor<4> {
-        let h = self.transformer.forward(self.res.forward(x, Some(emb)), context);
+        let n = x.dims()[0];
+        let h = self.transformer.forward(self.res.forward(x, Some(emb)), context, n / batch);
         if !motion {
             return h;
         }
@@ -122,28 +123,27 @@ impl Level {
 
 impl UNet {
     /// Predicted noise for latents x [B, T, C, h, w] at timesteps t (one per
-    /// item), under context [B, M, D]. Without `motion`, frames are
+    /// item), under context [B, M, D] (one per item, shared by its frames in
+    /// the cross-attention). Without `motion`, frames are
     /// denoised independently (the spatial stage).
     pub fn forward(&self, x: Tensor<5>, t: &[usize], context: Tensor<3>, motion: bool) -> Tensor<5> {
         let [b, f, c, h, w] = x.dims();
         let device = x.device();
         let ts: Vec<f32> = t.iter().flat_map(|&t| std::iter::repeat_n(t as f32, f)).collect();
         let emb = self.time_out.forward(silu(self.time_in.forward(sinusoidal_tensor(&ts, self.channels, &device))));
-        let [_, m, d] = context.dims();
-        let ctx = context.unsqueeze_dim::<4>(1).repeat_dim(1, f).reshape([b * f, m, d]);
         let mut hid = self.conv_in.forward(x.reshape([b * f, c, h, w]));
         let mut skips = Vec::new();
         for (i, level) in self.down.iter().enumerate() {
-            hid = level.forward(hid, emb.clone(), ctx.clone(), b, motion);
+            hid = level.forward(hid, emb.clone(), context.clone(), b, motion);
             skips.push(hid.clone());
             if let Some(ds) = self.downsample.get(i) {
                 hid = ds.forward(hid);
             }
         }
-        hid = self.mid.forward(hid, emb.clone(), ctx.clone(), b, motion);
+        hid = self.mid.forward(hid, emb.clone(), context.clone(), b, motion);
         for i in (0..self.up.len()).rev() {
             let skip = skips.pop().expect("one skip per level");
-            hid = self.up[i].forward(Tensor::cat(vec![hid, skip], 1), emb.clone(), ctx.clone(), b, motion);
+            hid = self.up[i].forward(Tensor::cat(vec![hid, skip], 1), emb.clone(), context.clone(), b, motion);
             if i > 0 {
                 hid = self.upsample[i - 1].forward(hid);
             }

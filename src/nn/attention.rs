@@ -66,18 +66,35 @@ impl AttentionConfig {
 impl Attention {
     /// x: [B, L, dim]; context: [B, M, context_dim] (None: attend to x).
     pub fn forward(&self, x: Tensor<3>, context: Option<Tensor<3>>) -> Tensor<3> {
-        let [b, l, d] = x.dims();
-        let ctx = context.unwrap_or_else(|| x.clone());
-        let m = ctx.dims()[1];
+        match context {
+            Some(ctx) => self.forward_shared(x, ctx, 1),
+            None => self.forward_shared(x.clone(), x, 1),
+        }
+    }
+
+    /// Cross-attention of groups of `per_context` query rows to one context
+    /// each: x: [B * per_context, L, dim]; context: [B, M, context_dim]. The
+    /// same as repeating each context `per_context` times, but the keys and
+    /// values are projected once per context (a video's frames share their
+    /// conditioning, and projecting it for every frame was most of the
+    /// denoiser's work).
+    pub fn forward_shared(&self, x: Tensor<3>, context: Tensor<3>, per_context: usize) -> Tensor<3> {
+        let [n, l, d] = x.dims();
+        let [b, m, _] = context.dims();
+        assert_eq!(n, b * per_context, "{n} query rows for {b} contexts of {per_context}");
         let h = self.heads;
         let dh = d / h;
-        let split = |t: Tensor<3>, len: usize| t.reshape([b, len, h, dh]).swap_dims(1, 2);
-        let q = split(self.q.forward(x), l);
-        let k = split(self.k.forward(ctx.clone()), m);
-        let v = split(self.v.forward(ctx), m);
+        let split = |t: Tensor<3>, rows: usize, len: usize| t.reshape([rows, len, h, dh]).swap_dims(1, 2);
+        let shared = |t: Tensor<4>| match per_context {
+            1 => t,
+            f => t.unsqueeze_dim::<5>(1).repeat_dim(1, f).reshape([n, h, m, dh]),
+        };
+        let q = split(self.q.forward(x), n, l);
+        let k = shared(split(self.k.forward(context.clone()), b, m));
+        let v = shared(split(self.v.forward(context), b, m));
         let scores = q.matmul(k.swap_dims(2, 3)).mul_scalar(1.0 / (dh as f32).sqrt());
         let y = softmax(scores, 3).matmul(v);
-        self.out.forward(y.swap_dims(1, 2).reshape([b, l, d]))
+        self.out.forward(y.swap_dims(1, 2).reshape([n, l, d]))
     }
 }
 
@@ -100,6 +117,18 @@ mod tests {
         let y = cross.forward(x, Some(one.clone()));
         let expected = cross.out.forward(cross.v.forward(one)).repeat_dim(1, 7);
         let diff: f32 = (y - expected).abs().max().into_scalar();
+        assert!(diff < 1e-5, "{diff}");
+    }
+
+    #[test]
+    fn a_shared_context_attends_as_its_repeated_copies() {
+        let (_seeded, device) = crate::nn::seeded_for_test(6);
+        let (b, f) = (2, 3);
+        let x = Tensor::<3>::random([b * f, 5, 16], Distribution::Normal(0.0, 1.0), &device);
+        let ctx = Tensor::<3>::random([b, 4, 12], Distribution::Normal(0.0, 1.0), &device);
+        let cross = AttentionConfig::new(16, 4).with_context(12).with_lora(2, 2.0).init(&device);
+        let repeated = ctx.clone().unsqueeze_dim::<4>(1).repeat_dim(1, f).reshape([b * f, 4, 12]);
+        let diff: f32 = (cross.forward_shared(x.clone(), ctx, f) - cross.forward(x, Some(repeated))).abs().max().into_scalar();
         assert!(diff < 1e-5, "{diff}");
     }
 }
