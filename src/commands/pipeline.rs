@@ -72,6 +72,13 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
         md.push_str(&format!("| {s} | {secs:.0} |\n"));
     }
     md.push_str(&format!("| total | {total:.0} |\n\n"));
+    if trained.profile.agent_steps > 0 {
+        md.push_str(&format!("train-rl, {:.0} frames/s, part by part (timed inside its loop):\n\n| part | time | unit |\n|---|---|---|\n", trained.frames_per_s));
+        for (what, value, unit) in trained.profile.rows() {
+            md.push_str(&format!("| {what} | {value:.2} | {unit} |\n"));
+        }
+        md.push('\n');
+    }
     md.push_str(&format!(
         "Dataset: {} episodes kept, {:.1} episodes/s.\n\nFlow model, held-out episodes (pixels at {} px): ADE {:.2} (zero motion {:.2}, mean flow {:.2}), FDE {:.2}, centroid translation error {:.2}.\n\n",
         collected.kept.values().sum::<usize>(),

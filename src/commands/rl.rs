@@ -81,6 +81,8 @@ pub struct TrainSummary {
     pub final_success_rate: f64,
     pub best_success_rate: f64,
     pub evals: Vec<rl::EvalRow>,
+    /// Where this invocation's share of the run spent its time.
+    pub profile: rl::LoopTimes,
 }
 
 pub fn train_rl(cfg: &RlConfig, seed: u64, out: &Path, kind: ComputeDevice, json: bool) -> Result<TrainSummary> {
@@ -100,12 +102,20 @@ pub fn train_rl(cfg: &RlConfig, seed: u64, out: &Path, kind: ComputeDevice, json
         final_success_rate: last,
         best_success_rate: best,
         evals: o.evals,
+        profile: o.times,
     };
     emit(&s, json, |s| {
-        format!(
+        let mut text = format!(
             "train-rl {} on {} ({} reward, {} observation): {} frames, {} episodes in {:.0} s ({:.0} frames/s); final eval success {:.0}% (best {:.0}%); curves in {}/success.png and rewards.png",
             s.task, s.robot, s.reward, s.obs, s.frames, s.episodes, s.seconds, s.frames_per_s, 100.0 * s.final_success_rate, 100.0 * s.best_success_rate, s.out
-        )
+        );
+        if s.profile.agent_steps > 0 {
+            text.push_str("\nwhere the time went:");
+            for (what, value, unit) in s.profile.rows() {
+                text.push_str(&format!("\n  {what:<48} {value:>9.2} {unit}"));
+            }
+        }
+        text
     })?;
     Ok(s)
 }

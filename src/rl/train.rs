@@ -23,6 +23,7 @@ use super::config::{ObsNormKind, RlConfig};
 use super::obs_norm::ObsNorm;
 use super::curriculum::draw_share;
 use super::flow_env::{FlowEnv, StepOut};
+use super::loop_times::{LoopTimes, StepTimes, Stopwatch};
 use super::replay::{Batch, Episode, Replay};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
@@ -207,6 +208,8 @@ pub struct TrainOutcome {
     pub state: RlState,
     pub evals: Vec<EvalRow>,
     pub dir: PathBuf,
+    /// Where this process's share of the run spent its time.
+    pub times: LoopTimes,
 }
 
 pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report: &dyn Report) -> Result<TrainOutcome> {
@@ -249,7 +252,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         evals.retain(|r| r.frame <= state.frames);
     }
     if state.finished {
-        return Ok(TrainOutcome { state, evals, dir: dir.to_path_buf() });
+        return Ok(TrainOutcome { state, evals, dir: dir.to_path_buf(), times: LoopTimes::default() });
     }
 
     let bar = report.bar(cfg.frames as u64, "train-rl");
@@ -262,6 +265,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     let mut next_ckpt = (state.frames / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
     let mut last_loss = state.critic_loss;
     let mut best = BestPolicy::read(dir)?.filter(|b| b.frame <= state.frames);
+    let mut times = LoopTimes::default();
     while state.frames < cfg.frames {
         // The seed frames are over: measure and freeze the observation
         // statistics before the first update (at an episode boundary, so
@@ -275,6 +279,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         let noise_seed = 7_000_000 + e as u64;
         // Drawn only with demo resets on, so that runs without them keep their random streams.
         let mut demo_share = None;
+        let watch = Stopwatch::start();
         let (mut obs, demo_steps) = if cfg.demo_resets > 0.0 && rng.random::<f64>() < cfg.demo_resets {
             let history = rows.iter().filter_map(|r| r.demo_share.map(|s| (s, r.success)));
             let share = draw_share(cfg.demo_curriculum, history, &mut rng);
@@ -283,21 +288,29 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         } else {
             (env.reset(start, noise_seed)?, 0)
         };
+        times.resets_s += watch.stop();
+        times.episodes += 1;
         let mut episode = Episode::new(&obs);
         let mut terms = RewardTerms::default();
         let mut success = false;
         loop {
             let step = state.agent_steps;
+            let watch = Stopwatch::start();
             let action = if step < seed_steps.max(cfg.exploration_steps) { agent.random_action(&mut rng) } else { agent.act(&obs, cfg.stddev(step), &mut rng) };
+            times.acting_s += watch.stop();
             let normalised = cfg.obs_norm == ObsNormKind::None || pixels.is_some() || agent.obs_norm().is_some();
             // This step's update learns from the replay, which holds finished
             // episodes only, so it does not depend on this step's transition:
             // it runs beside the environment step, on the other core, and the
             // result is the same as one after the other (the environment draws
             // no numbers from `rng`). `rl.overlap: false` runs them in turn.
+            let watch = Stopwatch::start();
             let batch = (step >= seed_steps && step % cfg.update_every == 0 && replay.len() >= cfg.batch && normalised)
                 .then(|| replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng));
-            let (out, metrics) = step_and_update(&mut env, &action, &mut agent, batch.as_ref(), cfg.stddev(step), &mut rng, cfg.overlap);
+            times.sampling_s += watch.stop();
+            let watch = Stopwatch::start();
+            let (out, metrics, step_times) = step_and_update(&mut env, &action, &mut agent, batch.as_ref(), cfg.stddev(step), &mut rng, cfg.overlap);
+            times.add_step(step_times, watch.stop(), metrics.is_some());
             let out = out?;
             episode.push(&action, out.terms.total as f32, &out.obs);
             terms.add(&out.terms);
@@ -315,6 +328,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
                 break;
             }
         }
+        let watch = Stopwatch::start();
         replay.add(episode);
         state.episodes += 1;
         let elapsed = t0.elapsed().as_secs_f64();
@@ -339,8 +353,12 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         bar.set_message(format!("{fps:.0} f/s R {:.1} succ {:.0}%", terms.total, 100.0 * rate));
         let last = state.frames >= cfg.frames;
         let mut new_best = false;
+        times.bookkeeping_s += watch.stop();
         if state.frames >= next_eval || last {
+            let watch = Stopwatch::start();
             let (rate, ret, _) = evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _| Ok(()))?;
+            times.evaluations_s += watch.stop();
+            times.evaluations += 1;
             evals.push(EvalRow { frame: state.frames, success_rate: rate, mean_return: ret });
             if best.as_ref().is_none_or(|b| b.beaten_by(rate, ret)) {
                 best = Some(BestPolicy { frame: state.frames, success_rate: rate, mean_return: ret });
@@ -352,30 +370,44 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         // A new best policy is written with a checkpoint of its own, so that
         // what is on disk always belongs to one moment of the run.
         if state.frames >= next_ckpt || last || new_best {
+            let watch = Stopwatch::start();
             state.finished = last;
             state.seconds = seconds0 + t0.elapsed().as_secs_f64();
             state.critic_loss = last_loss;
             checkpoint(dir, &agent, &replay, &state, &rows, &evals, best.as_ref().filter(|_| new_best))?;
             next_ckpt = (state.frames / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
+            times.checkpoints_s += watch.stop();
         }
     }
     bar.finish_and_clear();
-    Ok(TrainOutcome { state, evals, dir: dir.to_path_buf() })
+    times.total_s = t0.elapsed().as_secs_f64();
+    Ok(TrainOutcome { state, evals, dir: dir.to_path_buf(), times })
 }
 
 /// One environment step with `action` and, given a batch, one update of
 /// `agent`: side by side on two threads with `overlap`, else in turn. Both
 /// give the same result, since the update reads only the batch and `rng`
-/// and the environment neither.
-pub fn step_and_update(env: &mut FlowEnv, action: &[f32], agent: &mut Agent, batch: Option<&Batch>, std: f64, rng: &mut ChaCha8Rng, overlap: bool) -> (Result<StepOut>, Option<UpdateMetrics>) {
+/// and the environment neither. Each half is timed on the thread it ran on.
+pub fn step_and_update(env: &mut FlowEnv, action: &[f32], agent: &mut Agent, batch: Option<&Batch>, std: f64, rng: &mut ChaCha8Rng, overlap: bool) -> (Result<StepOut>, Option<UpdateMetrics>, StepTimes) {
+    let mut times = StepTimes::default();
     if !overlap {
+        let t = Instant::now();
         let out = env.step(action);
-        return (out, batch.map(|b| agent.update(b, std, rng)));
+        times.env = t.elapsed();
+        let t = Instant::now();
+        let metrics = batch.map(|b| agent.update(b, std, rng));
+        if metrics.is_some() {
+            times.update = t.elapsed();
+        }
+        return (out, metrics, times);
     }
     std::thread::scope(|scope| {
-        let update = batch.map(|b| scope.spawn(|| agent.update(b, std, rng)));
+        let update = batch.map(|b| scope.spawn(|| { let t = Instant::now(); let m = agent.update(b, std, rng); (m, t.elapsed()) }));
+        let t = Instant::now();
         let out = env.step(action);
-        (out, update.map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))))
+        times.env = t.elapsed();
+        let metrics = update.map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).map(|(m, d)| { times.update = d; m });
+        (out, metrics, times)
     })
 }
 
