@@ -356,17 +356,10 @@ pub fn bench_rl(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDev
             while t0.elapsed().as_secs_f64() < seconds || frames == 0 {
                 let action = agent.act(&obs, 0.2, &mut rng);
                 let batch = replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng);
-                let out = if overlap {
-                    rl::step_and_update(&mut env, &action, &mut agent, Some(&batch), 0.2, &mut rng, true).0?
-                } else {
-                    let t = Instant::now();
-                    let out = env.step(&action)?;
-                    in_env += t.elapsed().as_secs_f64();
-                    let t = Instant::now();
-                    agent.update(&batch, 0.2, &mut rng);
-                    in_update += t.elapsed().as_secs_f64();
-                    out
-                };
+                let (out, _, parts) = rl::step_and_update(&mut env, &action, &mut agent, Some(&batch), 0.2, &mut rng, overlap);
+                let out = out?;
+                in_env += parts.env.as_secs_f64();
+                in_update += parts.update.as_secs_f64();
                 frames += out.env_steps;
                 agent_steps += 1;
                 obs = if out.done { env.reset(0, 0)? } else { out.obs };

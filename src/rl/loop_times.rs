@@ -6,7 +6,7 @@
 //! Timings only: nothing here feeds back into the run.
 
 use serde::Serialize;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct LoopTimes {
@@ -31,19 +31,6 @@ pub struct LoopTimes {
     pub checkpoints_s: f64,
     /// The whole loop, wall.
     pub total_s: f64,
-}
-
-/// One timed stretch of the loop; `stop` returns seconds since `start`.
-pub struct Stopwatch(Instant);
-
-impl Stopwatch {
-    pub fn start() -> Self {
-        Self(Instant::now())
-    }
-
-    pub fn stop(&self) -> f64 {
-        self.0.elapsed().as_secs_f64()
-    }
 }
 
 /// The two halves of one step, each timed where it ran.

@@ -23,7 +23,7 @@ use super::config::{ObsNormKind, RlConfig};
 use super::obs_norm::ObsNorm;
 use super::curriculum::draw_share;
 use super::flow_env::{FlowEnv, StepOut};
-use super::loop_times::{LoopTimes, StepTimes, Stopwatch};
+use super::loop_times::{LoopTimes, StepTimes};
 use super::replay::{Batch, Episode, Replay};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
@@ -279,7 +279,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         let noise_seed = 7_000_000 + e as u64;
         // Drawn only with demo resets on, so that runs without them keep their random streams.
         let mut demo_share = None;
-        let watch = Stopwatch::start();
+        let watch = Instant::now();
         let (mut obs, demo_steps) = if cfg.demo_resets > 0.0 && rng.random::<f64>() < cfg.demo_resets {
             let history = rows.iter().filter_map(|r| r.demo_share.map(|s| (s, r.success)));
             let share = draw_share(cfg.demo_curriculum, history, &mut rng);
@@ -288,29 +288,29 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         } else {
             (env.reset(start, noise_seed)?, 0)
         };
-        times.resets_s += watch.stop();
+        times.resets_s += watch.elapsed().as_secs_f64();
         times.episodes += 1;
         let mut episode = Episode::new(&obs);
         let mut terms = RewardTerms::default();
         let mut success = false;
         loop {
             let step = state.agent_steps;
-            let watch = Stopwatch::start();
+            let watch = Instant::now();
             let action = if step < seed_steps.max(cfg.exploration_steps) { agent.random_action(&mut rng) } else { agent.act(&obs, cfg.stddev(step), &mut rng) };
-            times.acting_s += watch.stop();
+            times.acting_s += watch.elapsed().as_secs_f64();
             let normalised = cfg.obs_norm == ObsNormKind::None || pixels.is_some() || agent.obs_norm().is_some();
             // This step's update learns from the replay, which holds finished
             // episodes only, so it does not depend on this step's transition:
             // it runs beside the environment step, on the other core, and the
             // result is the same as one after the other (the environment draws
             // no numbers from `rng`). `rl.overlap: false` runs them in turn.
-            let watch = Stopwatch::start();
+            let watch = Instant::now();
             let batch = (step >= seed_steps && step % cfg.update_every == 0 && replay.len() >= cfg.batch && normalised)
                 .then(|| replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng));
-            times.sampling_s += watch.stop();
-            let watch = Stopwatch::start();
+            times.sampling_s += watch.elapsed().as_secs_f64();
+            let watch = Instant::now();
             let (out, metrics, step_times) = step_and_update(&mut env, &action, &mut agent, batch.as_ref(), cfg.stddev(step), &mut rng, cfg.overlap);
-            times.add_step(step_times, watch.stop(), metrics.is_some());
+            times.add_step(step_times, watch.elapsed().as_secs_f64(), metrics.is_some());
             let out = out?;
             episode.push(&action, out.terms.total as f32, &out.obs);
             terms.add(&out.terms);
@@ -328,7 +328,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
                 break;
             }
         }
-        let watch = Stopwatch::start();
+        let watch = Instant::now();
         replay.add(episode);
         state.episodes += 1;
         let elapsed = t0.elapsed().as_secs_f64();
@@ -353,11 +353,11 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         bar.set_message(format!("{fps:.0} f/s R {:.1} succ {:.0}%", terms.total, 100.0 * rate));
         let last = state.frames >= cfg.frames;
         let mut new_best = false;
-        times.bookkeeping_s += watch.stop();
+        times.bookkeeping_s += watch.elapsed().as_secs_f64();
         if state.frames >= next_eval || last {
-            let watch = Stopwatch::start();
+            let watch = Instant::now();
             let (rate, ret, _) = evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _| Ok(()))?;
-            times.evaluations_s += watch.stop();
+            times.evaluations_s += watch.elapsed().as_secs_f64();
             times.evaluations += 1;
             evals.push(EvalRow { frame: state.frames, success_rate: rate, mean_return: ret });
             if best.as_ref().is_none_or(|b| b.beaten_by(rate, ret)) {
@@ -370,13 +370,13 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         // A new best policy is written with a checkpoint of its own, so that
         // what is on disk always belongs to one moment of the run.
         if state.frames >= next_ckpt || last || new_best {
-            let watch = Stopwatch::start();
+            let watch = Instant::now();
             state.finished = last;
             state.seconds = seconds0 + t0.elapsed().as_secs_f64();
             state.critic_loss = last_loss;
             checkpoint(dir, &agent, &replay, &state, &rows, &evals, best.as_ref().filter(|_| new_best))?;
             next_ckpt = (state.frames / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
-            times.checkpoints_s += watch.stop();
+            times.checkpoints_s += watch.elapsed().as_secs_f64();
         }
     }
     bar.finish_and_clear();
