@@ -110,6 +110,7 @@ rl:
   tool_offset: false       # obs flow: also the tool's offset from the first frame's 3-D keypoint centroid (decimetres)
   obs_norm: seed-frames    # none | seed-frames: each observation dimension centred and scaled by its seed-frame mean and deviation, then frozen
   overlap: true            # each update runs beside the environment step it follows (two cores; the same results as false)
+  spread_update: false     # true: with update_every > 1, each update runs beside all the steps up to the next (lagged actions)
 tracker:
   model:
     channels: 128          # CoTracker: 128-D stride-4 features, 4 levels, radius 3

@@ -688,3 +688,42 @@ fn overlapped_updates_give_the_same_run_as_serial_ones() {
     let loss = csv.lines().next().unwrap().split(',').position(|h| h == "critic_loss").unwrap();
     assert!(csv.lines().skip(1).any(|l| !l.split(',').nth(loss).unwrap().is_empty()), "the runs updated their networks");
 }
+
+/// `rl.spread_update` draws the update's random numbers when it starts, in
+/// the order an update in turn draws them: with an update every step it is
+/// the plain run; with one every two steps the update runs beside both and
+/// the second acts with the actor from before it, on two threads or one.
+#[test]
+fn spread_updates_keep_the_streams_and_lag_the_actor_by_one_update() {
+    let flow = flow_model().to_str().unwrap().to_string();
+    let dir = scratch("spread");
+    let run = |name: &str, every: usize, spread: bool, overlap: bool| {
+        let mut c = tiny();
+        c.rl.frames = 300;
+        (c.rl.update_every, c.rl.spread_update, c.rl.overlap) = (every, spread, overlap);
+        let sub = dir.join(name);
+        std::fs::create_dir_all(&sub).unwrap();
+        let cfg = write_config(&sub, &c);
+        let run = sub.join("run");
+        ok(&train_args(cfg.to_str().unwrap(), &flow, run.to_str().unwrap()));
+        run
+    };
+    let actor = |r: &PathBuf| tensors(&r.join("actor.safetensors"));
+    let same_run = |a: &PathBuf, b: &PathBuf| {
+        assert_eq!(rows_without_speed(&a.join("train.csv")), rows_without_speed(&b.join("train.csv")), "{} against {}", a.display(), b.display());
+        for f in ["actor.safetensors", "critic.safetensors", "critic_target.safetensors"] {
+            assert!(tensors(&a.join(f)) == tensors(&b.join(f)), "{f} differs: {} against {}", a.display(), b.display());
+        }
+    };
+    let plain_1 = run("plain-1", 1, false, true);
+    let spread_1 = run("spread-1", 1, true, true);
+    same_run(&plain_1, &spread_1);
+    let spread_2 = run("spread-2", 2, true, true);
+    let spread_2_in_turn = run("spread-2-in-turn", 2, true, false);
+    same_run(&spread_2, &spread_2_in_turn);
+    let plain_2 = run("plain-2", 2, false, true);
+    assert!(actor(&plain_2) != actor(&spread_2), "the lagged actions lead to other networks");
+    let csv = std::fs::read_to_string(spread_2.join("train.csv")).unwrap();
+    let loss = csv.lines().next().unwrap().split(',').position(|h| h == "critic_loss").unwrap();
+    assert!(csv.lines().skip(1).any(|l| !l.split(',').nth(loss).unwrap().is_empty()), "the spread run updated its networks");
+}

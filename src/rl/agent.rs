@@ -14,9 +14,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 use std::path::Path;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use super::networks::{Actor, Critic, Encoder};
-use super::dense_learner::{batch_obs, module_params, with_module_params, DenseActor, DenseCritic, DenseLearner};
+use super::dense_learner::{batch_obs, module_params, with_module_params, DenseActor, DenseCritic, DenseLearner, UpdateNoise};
 use super::obs_norm::ObsNorm;
 use super::replay::{Batch, Obs};
 use crate::nn::{load_module as load, load_optimizer, save_module as save, save_optimizer, with_stable_ids};
@@ -104,6 +106,23 @@ pub struct Agent {
     /// The weights and optimisers when the dense learner computes the
     /// updates; the burn modules above then only carry them to and from disk.
     dense: Option<DenseLearner>,
+    /// The actor from before the update in flight, which acts while the
+    /// dense learner is away on the update's thread (`begin_update`).
+    acting: Option<DenseActor>,
+}
+
+/// An update that `Agent::begin_update` started and `finish_update` applies:
+/// its batch, observations and noise are fixed when it starts, so where and
+/// when it runs does not change what it computes.
+pub struct PendingUpdate {
+    work: PendingWork,
+}
+
+enum PendingWork {
+    /// To run at `finish_update`, on the caller's thread.
+    InTurn { batch: Batch, obs: Vec<f32>, next: Vec<f32>, noise: UpdateNoise },
+    /// Running on its own thread with the dense learner.
+    Running(JoinHandle<(DenseLearner, UpdateMetrics, Duration)>),
 }
 
 const ACTION_EPS: f64 = 1e-6;
@@ -146,7 +165,7 @@ impl Agent {
         let qnet = with_stable_ids(QNet { encoder, critic }, "qnet");
         let (actor, target) = (with_stable_ids(actor, "actor"), with_stable_ids(target, "critic_target"));
         let dense = (cfg.pixels.is_none() && cfg.learner == LearnerKind::Dense).then(|| dense_from(&cfg, &qnet, &actor, &target).expect("the dense learner mirrors the burn networks"));
-        Self { cfg, device, qnet, actor, target, critic_opt: opt(), actor_opt: opt(), obs_norm: None, dense }
+        Self { cfg, device, qnet, actor, target, critic_opt: opt(), actor_opt: opt(), obs_norm: None, dense, acting: None }
     }
 
     /// The vector observations of `obs`, normalised when the statistics are set.
@@ -172,9 +191,10 @@ impl Agent {
     /// The action for one observation: the mean (`std` = 0), or the mean
     /// plus Gaussian noise of `std`, within [-1, 1].
     pub fn act(&self, obs: &Obs, std: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
-        let mu: Vec<f32> = match &self.dense {
-            Some(d) => d.act(&self.obs_values(obs), 1),
-            None => {
+        let mu: Vec<f32> = match (&self.acting, &self.dense) {
+            (Some(a), _) => a.act(&self.obs_values(obs), 1),
+            (None, Some(d)) => d.act(&self.obs_values(obs), 1),
+            (None, None) => {
                 let x = self.obs_tensor(obs, 1, None).detach();
                 let repr = self.qnet.encode(x, self.cfg.pixels);
                 self.actor.forward(repr).into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 actions")
@@ -203,8 +223,58 @@ impl Agent {
         x.clone() + (clamped - x).detach()
     }
 
+    /// Whether the updates are the dense learner's (vector observations on
+    /// the CPU), which `begin_update` needs.
+    pub fn is_dense(&self) -> bool {
+        self.dense.is_some() || self.acting.is_some()
+    }
+
+    /// Starts the update `update(batch, std, rng)` would make, drawing its
+    /// random numbers from `rng` now, as `update` does: on a thread of its
+    /// own with `background` (the actor from before it acts meanwhile), else
+    /// at `finish_update`. Either way `finish_update` gives the same
+    /// networks and metrics as `update` called here. The dense learner only.
+    pub fn begin_update(&mut self, batch: Batch, std: f64, rng: &mut ChaCha8Rng, background: bool) -> Result<PendingUpdate> {
+        assert!(self.acting.is_none(), "one update in flight at a time");
+        let Some(d) = self.dense.as_ref() else {
+            bail!("an update beside several environment steps (rl.spread_update) needs the dense learner: vector observations on the CPU");
+        };
+        let noise = d.draw_noise(batch.size, std, rng);
+        let (obs, next) = (self.obs_values(&batch.obs), self.obs_values(&batch.next_obs));
+        if !background {
+            return Ok(PendingUpdate { work: PendingWork::InTurn { batch, obs, next, noise } });
+        }
+        let mut learner = self.dense.take().expect("dense");
+        self.acting = Some(learner.actor.clone());
+        let handle = std::thread::spawn(move || {
+            let t = Instant::now();
+            let m = learner.update_with(&batch, &obs, &next, &noise);
+            (learner, m, t.elapsed())
+        });
+        Ok(PendingUpdate { work: PendingWork::Running(handle) })
+    }
+
+    /// Applies an update from `begin_update`; the metrics and how long the
+    /// update itself took, on the thread it ran on.
+    pub fn finish_update(&mut self, pending: PendingUpdate) -> (UpdateMetrics, Duration) {
+        match pending.work {
+            PendingWork::InTurn { batch, obs, next, noise } => {
+                let t = Instant::now();
+                let m = self.dense.as_mut().expect("the dense learner stays home for an update in turn").update_with(&batch, &obs, &next, &noise);
+                (m, t.elapsed())
+            }
+            PendingWork::Running(handle) => {
+                let (learner, m, d) = handle.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+                self.dense = Some(learner);
+                self.acting = None;
+                (m, d)
+            }
+        }
+    }
+
     /// One update of the critic (and encoder), the actor and the target.
     pub fn update(&mut self, batch: &Batch, std: f64, rng: &mut ChaCha8Rng) -> UpdateMetrics {
+        assert!(self.acting.is_none(), "an update is in flight");
         if self.dense.is_some() {
             let (obs, next) = (self.obs_values(&batch.obs), self.obs_values(&batch.next_obs));
             return self.dense.as_mut().expect("dense").update(batch, &obs, &next, std, rng);
@@ -284,6 +354,7 @@ impl Agent {
     /// Writes the networks (SafeTensors, each atomically) and the
     /// observation statistics, where set, to `dir`.
     pub fn save(&self, dir: &Path) -> Result<()> {
+        assert!(self.acting.is_none(), "an update is in flight");
         if let Some(n) = &self.obs_norm {
             n.save(dir)?;
         }
@@ -301,6 +372,7 @@ impl Agent {
     /// Writes Adam's moments of the critic (with the encoder) and the actor
     /// to `dir`, for `load_optimizers` to continue from.
     pub fn save_optimizers(&self, dir: &Path) -> Result<()> {
+        assert!(self.acting.is_none(), "an update is in flight");
         if let Some(d) = &self.dense {
             return d.save_optimizers(&dir.join(DENSE_OPTIM_FILE));
         }
@@ -341,6 +413,7 @@ impl Agent {
 
     /// Whether every weight is finite (a NaN guard for checkpoints).
     pub fn is_finite(&self) -> bool {
+        assert!(self.acting.is_none(), "an update is in flight");
         if let Some(d) = &self.dense {
             return d.is_finite();
         }

@@ -283,6 +283,14 @@ pub struct RlConfig {
     /// the results are the same as with `false`, which runs them in turn.
     #[serde(default = "yes")]
     pub overlap: bool,
+    /// With `update_every` k > 1: each update runs beside the k environment
+    /// steps up to the next one instead of beside one, and steps 2..k of them
+    /// act with the actor from before it (a lag of one update). The random
+    /// streams are those of `false`, so k = 1 gives `false`'s run; for k > 1
+    /// only the lagged actions differ. The same for the same seed with or
+    /// without `overlap`. The dense learner only (vector observations on the CPU).
+    #[serde(default)]
+    pub spread_update: bool,
 }
 
 /// How vector observations are normalised (`rl.obs_norm`).
@@ -356,6 +364,9 @@ impl RlConfig {
         }
         if self.demo_resets > 0.0 && self.tracker != TrackerKind::Oracle {
             bail!("rl.demo_resets: the expert's steps before the policy takes over are tracked by the oracle only; set rl.tracker: oracle or rl.demo_resets: 0");
+        }
+        if self.spread_update && self.obs == ObsKind::Pixels {
+            bail!("rl.spread_update: needs the dense learner, which learns from vector observations; rl.obs is pixels (set rl.spread_update: false)");
         }
         if self.batch > self.replay_capacity {
             bail!("rl.batch ({}) is larger than rl.replay_capacity ({})", self.batch, self.replay_capacity);

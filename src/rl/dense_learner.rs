@@ -137,6 +137,11 @@ struct ActorCache {
 }
 
 impl DenseActor {
+    /// The mean actions for `rows` observations (already normalised).
+    pub fn act(&self, obs: &[f32], rows: usize) -> Vec<f32> {
+        self.forward(obs, rows).0
+    }
+
     fn forward(&self, x: &[f32], rows: usize) -> (Vec<f32>, ActorCache) {
         let (f, trunk) = self.trunk.forward(x, rows);
         let (mut mu, policy) = self.policy.forward(f, rows);
@@ -380,15 +385,32 @@ fn optim<T: Clone>(net: &T, tensors_mut: fn(&mut T) -> Vec<&mut Vec<f32>>) -> Op
 }
 
 /// mu + clip(N(0, std), -c, c), clamped inside (-1, 1); the draws in burn's order.
-fn sample_clipped(mu: &[f32], std: f64, clip: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
+/// `len` draws of clip(N(0, std), -c, c), the noise of one `sample_clipped`.
+fn clipped_noise(len: usize, std: f64, clip: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
     let n = Normal::new(0.0, std.max(1e-8)).expect("a positive std");
+    (0..len).map(|_| n.sample(rng).clamp(-clip, clip) as f32).collect()
+}
+
+/// mu + the drawn noise, kept inside (-1, 1).
+fn sample_clipped(mu: &[f32], noise: &[f32]) -> Vec<f32> {
+    debug_assert_eq!(mu.len(), noise.len());
     mu.iter()
-        .map(|&m| {
-            let x = m + n.sample(rng).clamp(-clip, clip) as f32;
+        .zip(noise)
+        .map(|(&m, &e)| {
+            let x = m + e;
             // burn's straight-through clamp: x + (clamp(x) - x).
             x + (x.clamp(-1.0 + ACTION_EPS, 1.0 - ACTION_EPS) - x)
         })
         .collect()
+}
+
+/// The random numbers of one update, drawn before it runs (so that it can
+/// run on another thread while the caller's stream goes on): the target
+/// action's noise, then the actor loss's, in the order the update uses them.
+#[derive(Clone, Debug)]
+pub struct UpdateNoise {
+    target: Vec<f32>,
+    actor: Vec<f32>,
 }
 
 fn mean(v: &[f32]) -> f64 {
@@ -412,15 +434,28 @@ impl DenseLearner {
 
     /// The actor's mean actions for `rows` observations (already normalised).
     pub fn act(&self, obs: &[f32], rows: usize) -> Vec<f32> {
-        self.actor.forward(obs, rows).0
+        self.actor.act(obs, rows)
     }
 
     /// One update of the critic, the actor and the target from normalised observations.
     pub fn update(&mut self, batch: &Batch, obs: &[f32], next_obs: &[f32], std: f64, rng: &mut ChaCha8Rng) -> UpdateMetrics {
+        let noise = self.draw_noise(batch.size, std, rng);
+        self.update_with(batch, obs, next_obs, &noise)
+    }
+
+    /// The noise an update of `rows` transitions at exploration `std` uses.
+    pub fn draw_noise(&self, rows: usize, std: f64, rng: &mut ChaCha8Rng) -> UpdateNoise {
+        let target = clipped_noise(rows * self.action_dim, std, self.std_clip, rng);
+        let actor = clipped_noise(rows * self.action_dim, std, self.std_clip, rng);
+        UpdateNoise { target, actor }
+    }
+
+    /// `update` with its random numbers drawn beforehand.
+    pub fn update_with(&mut self, batch: &Batch, obs: &[f32], next_obs: &[f32], noise: &UpdateNoise) -> UpdateMetrics {
         let b = batch.size;
         // The n-step TD target of the target critic at the actor's noisy next action.
         let next_mu = self.act(next_obs, b);
-        let next_action = sample_clipped(&next_mu, std, self.std_clip, rng);
+        let next_action = sample_clipped(&next_mu, &noise.target);
         let (t1, t2, _) = self.target.forward(next_obs, &next_action, b);
         let target_v: Vec<f32> = t1.iter().zip(&t2).map(|(a, b)| a.min(*b)).collect();
         let y: Vec<f32> = (0..b).map(|i| batch.reward[i] + batch.discount[i] * target_v[i]).collect();
@@ -436,7 +471,7 @@ impl DenseLearner {
         let metrics = UpdateMetrics { critic_loss, q: mean(&q1), target_q: mean(&target_v), ..Default::default() };
         // The actor step through min(Q1, Q2) of the updated critic.
         let (mu, actor_cache) = self.actor.forward(obs, b);
-        let a = sample_clipped(&mu, std, self.std_clip, rng);
+        let a = sample_clipped(&mu, &noise.actor);
         let (q1, q2, cache) = self.critic.forward(obs, &a, b);
         let actor_loss = -q1.iter().zip(&q2).map(|(a, b)| a.min(*b) as f64).sum::<f64>() / b as f64;
         let step = -1.0 / b as f32;

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::Instant;
 
-use super::agent::{Agent, AgentConfig, UpdateMetrics};
+use super::agent::{Agent, AgentConfig, PendingUpdate, UpdateMetrics};
 use super::seeds::{train_seed, EVAL_SEED_BASE, FRESH_SEED_BASE, SELECT_SEED_BASE};
 use super::config::{ObsNormKind, RlConfig};
 use super::obs_norm::ObsNorm;
@@ -214,6 +214,9 @@ pub struct TrainOutcome {
 
 pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report: &dyn Report) -> Result<TrainOutcome> {
     cfg.validate()?;
+    if cfg.spread_update && super::agent::LearnerKind::for_device(kind) != super::agent::LearnerKind::Dense {
+        bail!("rl.spread_update: needs the dense learner, which runs on the CPU; this run's device is {kind:?} (set rl.spread_update: false)");
+    }
     let run_cfg = RunConfig { seed, rl: cfg.clone() };
     let cfg_path = dir.join("config.json");
     let state_path = dir.join("state.json");
@@ -266,6 +269,8 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     let mut last_loss = state.critic_loss;
     let mut best = BestPolicy::read(dir)?.filter(|b| b.frame <= state.frames);
     let mut times = LoopTimes::default();
+    // The update in flight beside the environment steps (`rl.spread_update`).
+    let mut pending: Option<PendingUpdate> = None;
     while state.frames < cfg.frames {
         // The seed frames are over: measure and freeze the observation
         // statistics before the first update (at an episode boundary, so
@@ -309,7 +314,15 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
                 .then(|| replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng));
             times.sampling_s += watch.elapsed().as_secs_f64();
             let watch = Instant::now();
-            let (out, metrics, step_times) = step_and_update(&mut env, &action, &mut agent, batch.as_ref(), cfg.stddev(step), &mut rng, cfg.overlap);
+            let (out, metrics, step_times) = if cfg.spread_update {
+                if let Some(b) = batch {
+                    pending = Some(agent.begin_update(b, cfg.stddev(step), &mut rng, cfg.overlap)?);
+                }
+                let last_before_next = (step + 1) % cfg.update_every == 0;
+                step_beside_pending(&mut env, &action, &mut agent, &mut pending, last_before_next)
+            } else {
+                step_and_update(&mut env, &action, &mut agent, batch.as_ref(), cfg.stddev(step), &mut rng, cfg.overlap)
+            };
             times.add_step(step_times, watch.elapsed().as_secs_f64(), metrics.is_some());
             let out = out?;
             episode.push(&action, out.terms.total as f32, &out.obs);
@@ -409,6 +422,30 @@ pub fn step_and_update(env: &mut FlowEnv, action: &[f32], agent: &mut Agent, bat
         let metrics = update.map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).map(|(m, d)| { times.update = d; m });
         (out, metrics, times)
     })
+}
+
+/// One environment step beside the update in flight (`rl.spread_update`),
+/// which is applied after it when the next step starts a new update
+/// (`last_before_next`) or the episode ends: the replay, the evaluations and
+/// the checkpoints then see the agent whole.
+fn step_beside_pending(env: &mut FlowEnv, action: &[f32], agent: &mut Agent, pending: &mut Option<PendingUpdate>, last_before_next: bool) -> (Result<StepOut>, Option<UpdateMetrics>, StepTimes) {
+    let mut times = StepTimes::default();
+    let t = Instant::now();
+    let out = env.step(action);
+    times.env = t.elapsed();
+    let finish = last_before_next || out.as_ref().map_or(true, |o| o.done);
+    let metrics = match pending.take() {
+        Some(p) if finish => {
+            let (m, d) = agent.finish_update(p);
+            times.update = d;
+            Some(m)
+        }
+        p => {
+            *pending = p;
+            None
+        }
+    };
+    (out, metrics, times)
 }
 
 /// Fails (keeping what is on disk) when a weight of the agent is not finite.
