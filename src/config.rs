@@ -68,10 +68,7 @@ impl Config {
     pub fn load_with(path: Option<&Path>, sets: &[String]) -> Result<Self> {
         let (mut cfg, name) = match path {
             None => (Self::quickstart(), "the embedded quickstart config".to_string()),
-            Some(path) => {
-                let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config file {}", path.display()))?;
-                (parse_yaml(&text, &path.display().to_string())?, path.display().to_string())
-            }
+            Some(path) => (Self::read_file(path, &mut vec![])?, path.display().to_string()),
         };
         for set in sets {
             cfg = cfg.with_set(set)?;
@@ -80,11 +77,47 @@ impl Config {
         Ok(cfg)
     }
 
+    /// A whole config file, or one that names a `base` and the keys it
+    /// changes (`DerivedConfig`), read through its bases; `chain` holds the
+    /// files that named this one as their base.
+    fn read_file(path: &Path, chain: &mut Vec<std::path::PathBuf>) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config file {}", path.display()))?;
+        let file = path.display().to_string();
+        let tree: serde_json::Value = parse_yaml(&text, &file)?;
+        if tree.get("base").is_none() {
+            return parse_yaml(&text, &file);
+        }
+        let derived: DerivedConfig = parse_yaml(&text, &file)?;
+        chain.push(path.canonicalize().unwrap_or_else(|_| path.to_path_buf()));
+        let mut cfg = match derived.base.as_str() {
+            "quickstart" => Self::quickstart(),
+            "paper" => Self::paper(),
+            other => {
+                let base = path.parent().unwrap_or(Path::new(".")).join(other);
+                if base.canonicalize().is_ok_and(|b| chain.contains(&b)) {
+                    return Err(anyhow!("{file}: base: {other}: the chain of bases comes back to {}", base.display()));
+                }
+                Self::read_file(&base, chain).with_context(|| format!("{file}: base: {other}"))?
+            }
+        };
+        for (key, value) in &derived.set {
+            cfg = cfg.with_value(key, value.clone(), &value.to_string()).with_context(|| format!("{file}: set"))?;
+        }
+        Ok(cfg)
+    }
+
     /// This config with one `key.path=value` override: the key must exist
     /// (`rl.frames`, `collect.robots`, ...), the value is read as YAML
     /// (`0.5`, `true`, `[sphere, ur5]`, `ur5`) and must fit the key's type.
     pub fn with_set(&self, set: &str) -> Result<Self> {
         let (key, text) = set.split_once('=').ok_or_else(|| anyhow!("--set {set}: expected key.path=value (e.g. rl.frames=20000)"))?;
+        let value = parse_yaml::<serde_json::Value>(text, &format!("--set {key}"))?;
+        self.with_value(key, value, text).map_err(|e| anyhow!("--set {e}"))
+    }
+
+    /// This config with the key `key.path` set to `value` (which must fit
+    /// its type); `text` is the value as the user wrote it, for the errors.
+    fn with_value(&self, key: &str, value: serde_json::Value, text: &str) -> Result<Self> {
         let mut tree = serde_json::to_value(self)?;
         let mut node = &mut tree;
         for (i, part) in key.split('.').enumerate() {
@@ -92,12 +125,12 @@ impl Config {
             let section = node.as_object_mut().ok_or_else(|| anyhow!("--set {key}: {here} is a value, not a section"))?;
             if !section.contains_key(part) {
                 let known: Vec<&str> = section.keys().map(String::as_str).collect();
-                return Err(anyhow!("--set {key}: no key '{part}' in {} (known: {})", if here.is_empty() { "the config" } else { &here }, known.join(", ")));
+                return Err(anyhow!("{key}: no key '{part}' in {} (known: {})", if here.is_empty() { "the config" } else { &here }, known.join(", ")));
             }
             node = section.get_mut(part).expect("checked");
         }
-        *node = parse_yaml::<serde_json::Value>(text, &format!("--set {key}"))?;
-        serde_json::from_value(tree).map_err(|e| anyhow!("--set {key}={text}: {e}"))
+        *node = value;
+        serde_json::from_value(tree).map_err(|e| anyhow!("{key}={text}: {e}"))
     }
 
     fn validate(&self) -> Result<()> {
@@ -161,6 +194,17 @@ impl Config {
     }
 }
 
+/// A config file made from another: `base` (`quickstart`, `paper`, or a
+/// config file's path relative to this one) with the keys of `set`
+/// (`rl.task: door-close`, ...) changed, as `--set` would change them.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DerivedConfig {
+    base: String,
+    #[serde(default)]
+    set: std::collections::BTreeMap<String, serde_json::Value>,
+}
+
 /// Parses YAML into `T`; errors carry the file name and the key path.
 pub fn parse_yaml<T: DeserializeOwned>(text: &str, file: &str) -> Result<T> {
     serde_saphyr::from_str::<T>(text).map_err(|e| anyhow!("{file}: {}", e.to_string().trim_start_matches("error: ")))
@@ -174,4 +218,69 @@ pub struct PipelineConfig {
     pub flow_stage: crate::diffusion::Stage,
     /// Evaluation episodes of the final policy.
     pub eval_episodes: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn configs() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs")
+    }
+
+    #[test]
+    fn every_task_config_loads_and_trains_its_own_task() {
+        let dir = configs().join("tasks");
+        let mut names: Vec<String> = vec![];
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let task = path.file_stem().unwrap().to_string_lossy().into_owned();
+            let cfg = Config::load(Some(&path)).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+            assert_eq!(cfg.rl.task, task, "{}", path.display());
+            assert_eq!(cfg.collect.tasks, vec![task.clone()], "{}", path.display());
+            assert_eq!(cfg.envs.task, task, "{}", path.display());
+            let spec = crate::tasks::find(&task).unwrap();
+            assert!(spec.robots.contains(&cfg.rl.robot), "{}: {:?} cannot do {task}", path.display(), cfg.rl.robot);
+            names.push(task);
+        }
+        names.sort();
+        let mut all: Vec<String> = crate::tasks::registry().iter().map(|t| t.name.to_string()).collect();
+        all.sort();
+        assert_eq!(names, all, "one config per task");
+        // Everything not set is the base's.
+        let pnp = Config::load(Some(&dir.join("pick-n-place.yaml"))).unwrap();
+        let quickstart = Config::quickstart();
+        assert_eq!(Config { envs: quickstart.envs.clone(), ..pnp.clone() }, quickstart);
+        assert_eq!(pnp.envs.robot, crate::robots::RobotKind::Ur5);
+    }
+
+    #[test]
+    fn a_derived_config_names_its_file_and_key_when_wrong() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str, text: &str| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let err = |p: &Path| format!("{:#}", Config::load(Some(p)).unwrap_err());
+        let e = err(&write("key.yaml", "base: quickstart\nset:\n  rl.framez: 3\n"));
+        assert!(e.contains("key.yaml") && e.contains("rl.framez") && e.contains("no key 'framez'"), "{e}");
+        let e = err(&write("type.yaml", "base: quickstart\nset:\n  rl.frames: many\n"));
+        assert!(e.contains("type.yaml") && e.contains("rl.frames"), "{e}");
+        let e = err(&write("missing.yaml", "base: nowhere.yaml\n"));
+        assert!(e.contains("missing.yaml") && e.contains("nowhere.yaml"), "{e}");
+        write("loop-a.yaml", "base: loop-b.yaml\n");
+        let e = err(&write("loop-b.yaml", "base: loop-a.yaml\n"));
+        assert!(e.contains("loop-a.yaml") && e.contains("comes back to"), "{e}");
+        let e = err(&write("cycle.yaml", "base: cycle.yaml\n"));
+        assert!(e.contains("cycle.yaml") && e.contains("comes back to"), "{e}");
+        let e = err(&write("extra.yaml", "base: quickstart\nrl: {frames: 3}\n"));
+        assert!(e.contains("extra.yaml") && e.contains("rl"), "{e}");
+        let e = err(&write("zero.yaml", "base: quickstart\nset:\n  rl.frames: 0\n"));
+        assert!(e.contains("rl.frames") && e.contains("at least 1"), "validated after the keys are set: {e}");
+        // A chain through a file: the nearer file's keys win.
+        write("mid.yaml", "base: quickstart\nset:\n  rl.frames: 1000\n  rl.seed_frames: 500\n");
+        let top = Config::load(Some(&write("top.yaml", "base: mid.yaml\nset:\n  rl.frames: 2000\n"))).unwrap();
+        assert_eq!((top.rl.frames, top.rl.seed_frames), (2000, 500));
+    }
 }

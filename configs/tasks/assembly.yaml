@@ -1,0 +1,10 @@
+# assembly on the Sawyer (Meta-World): the quickstart's sizes (2 CPU cores), with
+# a flow model trained on this task's Sawyer data.
+base: quickstart
+set:
+  collect.tasks: [assembly]
+  collect.robots: [sawyer]
+  envs.task: assembly
+  envs.robot: sawyer
+  rl.task: assembly
+  rl.robot: sawyer

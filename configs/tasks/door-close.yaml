@@ -1,0 +1,10 @@
+# door-close on the Sawyer (Meta-World): the quickstart's sizes (2 CPU cores), with
+# a flow model trained on this task's Sawyer data.
+base: quickstart
+set:
+  collect.tasks: [door-close]
+  collect.robots: [sawyer]
+  envs.task: door-close
+  envs.robot: sawyer
+  rl.task: door-close
+  rl.robot: sawyer

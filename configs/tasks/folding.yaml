@@ -1,0 +1,10 @@
+# folding on the UR5: the quickstart's sizes (2 CPU cores), with a flow model
+# trained on this task's data from every robot that has it.
+base: quickstart
+set:
+  collect.tasks: [folding]
+  collect.robots: []
+  envs.task: folding
+  envs.robot: ur5
+  rl.task: folding
+  rl.robot: ur5

@@ -1,0 +1,10 @@
+# lever-pull on the Sawyer (Meta-World): the quickstart's sizes (2 CPU cores), with
+# a flow model trained on this task's Sawyer data.
+base: quickstart
+set:
+  collect.tasks: [lever-pull]
+  collect.robots: [sawyer]
+  envs.task: lever-pull
+  envs.robot: sawyer
+  rl.task: lever-pull
+  rl.robot: sawyer

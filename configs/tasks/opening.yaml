@@ -1,0 +1,10 @@
+# opening on the UR5: the quickstart's sizes (2 CPU cores), with a flow model
+# trained on this task's data from every robot that has it.
+base: quickstart
+set:
+  collect.tasks: [opening]
+  collect.robots: []
+  envs.task: opening
+  envs.robot: ur5
+  rl.task: opening
+  rl.robot: ur5

@@ -1,0 +1,10 @@
+# pick-n-place on the UR5: the quickstart's sizes (2 CPU cores), with a flow model
+# trained on this task's data from every robot that has it.
+base: quickstart
+set:
+  collect.tasks: [pick-n-place]
+  collect.robots: []
+  envs.task: pick-n-place
+  envs.robot: ur5
+  rl.task: pick-n-place
+  rl.robot: ur5

@@ -1,0 +1,10 @@
+# pivoting on the UR5: the quickstart's sizes (2 CPU cores), with a flow model
+# trained on this task's data from every robot that has it.
+base: quickstart
+set:
+  collect.tasks: [pivoting]
+  collect.robots: []
+  envs.task: pivoting
+  envs.robot: ur5
+  rl.task: pivoting
+  rl.robot: ur5

@@ -1,0 +1,10 @@
+# pouring on the UR5: the quickstart's sizes (2 CPU cores), with a flow model
+# trained on this task's data from every robot that has it.
+base: quickstart
+set:
+  collect.tasks: [pouring]
+  collect.robots: []
+  envs.task: pouring
+  envs.robot: ur5
+  rl.task: pouring
+  rl.robot: ur5

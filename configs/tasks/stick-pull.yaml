@@ -1,0 +1,10 @@
+# stick-pull on the Sawyer (Meta-World): the quickstart's sizes (2 CPU cores), with
+# a flow model trained on this task's Sawyer data.
+base: quickstart
+set:
+  collect.tasks: [stick-pull]
+  collect.robots: [sawyer]
+  envs.task: stick-pull
+  envs.robot: sawyer
+  rl.task: stick-pull
+  rl.robot: sawyer
