@@ -203,6 +203,19 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
+    /// The paper's main table from train-rl run folders: held-out success by
+    /// task and reward (with the paper's figures), the noise study, every
+    /// run's frames and time, and one PNG of the training evaluations.
+    Report {
+        /// A folder with train-rl runs below it (pipeline runs included).
+        #[arg(long)]
+        runs: PathBuf,
+        /// Where `results.md` and `success_curves.png` go (default: the --runs folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        common: Common,
+    },
     /// Evaluate a trained policy (`eval --checkpoint runs/NAME`), a flow model (`eval flow`) or a tracker (`eval tracker`).
     #[command(args_conflicts_with_subcommands = true)]
     Eval {
@@ -576,6 +589,7 @@ fn run(cli: Cli) -> Result<()> {
             rl.overrides().apply(&mut r)?;
             commands::rl::train_rl(&r, seed.unwrap_or(cfg.seed), &out, device, common.json).map(|_| ())
         }
+        Command::Report { runs, out, common } => commands::rl::report(&runs, out.as_deref().unwrap_or(&runs), common.json),
         Command::Pipeline { out, device, common } => {
             let cfg = common.load()?;
             commands::pipeline::run(&cfg, common.config.as_deref(), &out, device, common.json)

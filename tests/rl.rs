@@ -8,7 +8,7 @@ use std::rc::Rc;
 use std::sync::OnceLock;
 
 mod common;
-use common::{genflow, ok, scratch, tensors};
+use common::{fails, genflow, ok, scratch, tensors};
 
 use genflow::config::Config;
 use genflow::diffusion::FlowGenerator;
@@ -726,4 +726,55 @@ fn spread_updates_keep_the_streams_and_lag_the_actor_by_one_update() {
     let csv = std::fs::read_to_string(spread_2.join("train.csv")).unwrap();
     let loss = csv.lines().next().unwrap().split(',').position(|h| h == "critic_loss").unwrap();
     assert!(csv.lines().skip(1).any(|l| !l.split(',').nth(loss).unwrap().is_empty()), "the spread run updated its networks");
+}
+
+/// `genflow report` builds the paper's table from run folders alone: the
+/// held-out success that `eval` recorded in a run, a run not yet evaluated
+/// said as such, the paper's row beside, the sweep's noise table, and one
+/// PNG of the training evaluations; a folder without runs is refused.
+#[test]
+fn report_tables_the_runs_from_their_own_records() {
+    let flow = flow_model().to_str().unwrap().to_string();
+    let dir = scratch("report");
+    let runs = dir.join("runs");
+    // The table counts runs on the paper's robot for the task (the UR5 here).
+    let mut c = tiny();
+    c.rl.robot = RobotKind::Ur5;
+    let cfg = write_config(&dir, &c);
+    let cfg = cfg.to_str().unwrap();
+    let shaped = runs.join("pnp-genflow");
+    let sparse = runs.join("nested").join("pnp-sparse");
+    ok(&train_args(cfg, &flow, shaped.to_str().unwrap()));
+    let mut args = train_args(cfg, &flow, sparse.to_str().unwrap());
+    args.extend(["--reward", "sparse"]);
+    ok(&args);
+    // A perturbed evaluation is not the run's record; a sweep is.
+    ok(&["eval", "--checkpoint", shaped.to_str().unwrap(), "--episodes", "1", "--noise", "gauss=1,drift=0"]);
+    assert!(!shaped.join("heldout.json").exists(), "a perturbed evaluation left a record");
+    ok(&["eval", "--checkpoint", shaped.to_str().unwrap(), "--episodes", "2", "--sweep", "noise"]);
+    let record: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(shaped.join("heldout.json")).unwrap()).unwrap();
+    assert_eq!(record["episodes"], 2);
+    assert_eq!(record["rows"].as_array().unwrap().len(), 5, "no noise and the paper's four settings");
+    let rate = record["rows"][0]["success_rate"].as_f64().unwrap();
+
+    let out = ok(&["report", "--runs", runs.to_str().unwrap()]);
+    let md = std::fs::read_to_string(runs.join("results.md")).unwrap();
+    assert!(out.contains("| reward | pick-n-place | pouring |"), "{out}");
+    let row = |name: &str| md.lines().find(|l| l.starts_with(&format!("| {name} |"))).unwrap_or_else(|| panic!("no {name} row in\n{md}")).to_string();
+    let genflow_row = row("genflow");
+    assert!(genflow_row.starts_with(&format!("| genflow | {:.0} (1 run) |", 100.0 * rate)), "{genflow_row}");
+    assert!(row("sparse").starts_with("| sparse | not evaluated |"), "{md}");
+    assert!(row("GenFlowRL (paper)").starts_with("| GenFlowRL (paper) | 100 | 100 | 100 | 95 | 90 |"), "{md}");
+    assert!(md.contains("## Noise on the generated flow") && md.contains("| none | "), "{md}");
+    assert!(md.contains("`pnp-genflow`") && md.contains("`nested/pnp-sparse`") && md.contains("[eval.gif](pnp-genflow/eval.gif)"), "{md}");
+    let png = image::open(runs.join("success_curves.png")).unwrap().to_rgb8();
+    assert!(png.width() >= 720 && png.height() >= 450, "{:?}", png.dimensions());
+
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let err = fails(&["report", "--runs", empty.to_str().unwrap()]);
+    assert!(err.contains("no train-rl run folder"), "{err}");
+    assert!(!empty.join("results.md").exists());
+    let err = fails(&["report", "--runs", dir.join("missing").to_str().unwrap()]);
+    assert!(err.contains("not a folder"), "{err}");
 }

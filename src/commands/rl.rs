@@ -203,6 +203,16 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
         rows.push(NoiseEvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret });
     }
     let policy = policy.expect("at least one setting");
+    // The run's own record of its held-out success (for `genflow report`),
+    // unless the flow was perturbed in a way the run was not trained with.
+    if starts == rl::EvalStarts::HeldOut && noise.is_none() {
+        let record = rl::HeldOut {
+            episodes,
+            policy_frame: policy.best.as_ref().map(|b| b.frame),
+            rows: rows.iter().map(|r| rl::HeldOutRow { setting: r.setting.clone(), gauss: r.gauss, drift: r.drift, success_rate: r.success_rate, mean_return: r.mean_return }).collect(),
+        };
+        record.write(dir)?;
+    }
     let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, starts, rows, gif, policy };
     emit(&s, json, |s| {
         let which = match &s.policy.best {
@@ -390,4 +400,26 @@ fn show(row: Option<&BenchRow>, json: bool) {
     if let (Some(r), false) = (row, json) {
         println!("{:<72} {:>10.1} {}", r.what, r.per_s, r.unit);
     }
+}
+
+#[derive(Serialize)]
+struct ReportSummary {
+    runs: usize,
+    evaluated: usize,
+    markdown: String,
+    plot: Option<String>,
+}
+
+/// `genflow report`: gathers the runs below `runs`, writes the report into `out` and prints its tables.
+pub fn report(runs: &Path, out: &Path, json: bool) -> Result<()> {
+    let found = rl::results::gather(runs)?;
+    if found.is_empty() {
+        bail!("--runs {}: no train-rl run folder (config.json with an rl section beside state.json) below it", runs.display());
+    }
+    let (md, png) = rl::results::write_report(&found, out)?;
+    let s = ReportSummary { runs: found.len(), evaluated: found.iter().filter(|r| r.heldout.is_some()).count(), markdown: md.display().to_string(), plot: png.map(|p| p.display().to_string()) };
+    emit(&s, json, |s| {
+        let text = std::fs::read_to_string(&s.markdown).unwrap_or_default();
+        format!("{text}\n{} runs ({} evaluated on held-out starts); report in {}{}", s.runs, s.evaluated, s.markdown, s.plot.as_ref().map_or(String::new(), |p| format!(", curves in {p}")))
+    })
 }

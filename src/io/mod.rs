@@ -14,6 +14,6 @@ pub use commit::{recover, Commit};
 pub use csv::{read_csv, write_csv};
 pub use gif::write_gif;
 pub use json::read_json;
-pub use plot::{line_plot, Plot, Series};
+pub use plot::{grid_plot, line_plot, Plot, Series};
 pub use report::{progress_bar, Console, Report, Silent};
 pub use npz::{read_npy_f64, write_npy_f64, Npz, NpzReader};

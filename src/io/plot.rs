@@ -38,22 +38,35 @@ pub struct Plot<'a> {
 
 /// Draws `series` as `plot` says into the PNG file `path`.
 pub fn line_plot(path: &Path, plot: &Plot, series: &[Series]) -> Result<()> {
+    grid_plot(path, 1, &[(plot, series)])
+}
+
+/// Draws each (plot, series) panel as `line_plot` would, `columns` to a
+/// row, into one PNG file `path`.
+pub fn grid_plot(path: &Path, columns: usize, panels: &[(&Plot, &[Series])]) -> Result<()> {
     static FONTS: Once = Once::new();
     FONTS.call_once(|| {
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
     });
-    let (w, h) = SIZE;
+    let columns = columns.clamp(1, panels.len().max(1));
+    let rows = panels.len().div_ceil(columns).max(1);
+    let (w, h) = (SIZE.0 * columns as u32, SIZE.1 * rows as u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
-    draw(&mut buf, plot, series).map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+        for (area, (plot, series)) in root.split_evenly((rows, columns)).iter().zip(panels) {
+            draw(area, plot, series).map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+        }
+        root.present().map_err(|e| anyhow!("cannot draw {}: {e}", path.display()))?;
+    }
     let img = image::RgbImage::from_raw(w, h, buf).expect("a buffer of the plot's size");
     let mut png = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)?;
     super::write_atomic(path, &png)
 }
 
-fn draw(buf: &mut [u8], plot: &Plot, series: &[Series]) -> Result<(), Box<dyn std::error::Error>> {
-    let root = BitMapBackend::with_buffer(buf, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
+fn draw(root: &DrawingArea<BitMapBackend, plotters::coord::Shift>, plot: &Plot, series: &[Series]) -> Result<(), Box<dyn std::error::Error>> {
     // A log axis is drawn as log10(y) on a linear one, labelled with y
     // itself: plotters' own log axis labels only whole decades.
     let to_axis = |y: f64| if plot.log_y { y.log10() } else { y };
@@ -105,7 +118,6 @@ fn draw(buf: &mut [u8], plot: &Plot, series: &[Series]) -> Result<(), Box<dyn st
     if series.iter().any(|s| !s.name.is_empty()) {
         c.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 13)).position(SeriesLabelPosition::UpperRight).draw()?;
     }
-    root.present()?;
     Ok(())
 }
 
@@ -134,6 +146,14 @@ mod tests {
         let flat = Plot { log_y: false, y_range: Some((0.0, 1.0)), ..plot };
         line_plot(&dir.join("c.png"), &flat, &[Series::new("one point", vec![(3.0, 0.5)])]).unwrap();
         line_plot(&dir.join("d.png"), &flat, &[]).unwrap();
+        // A grid of three panels, two to a row: two rows of two plots' size.
+        let grid = dir.join("grid.png");
+        grid_plot(&grid, 2, &[(&plot, &series[..]), (&flat, &series[1..]), (&flat, &[])]).unwrap();
+        let g = image::open(&grid).unwrap().to_rgb8();
+        assert_eq!(g.dimensions(), (2 * SIZE.0, 2 * SIZE.1));
+        let ink_in = |x0: u32, y0: u32| (x0..x0 + SIZE.0).flat_map(|x| (y0..y0 + SIZE.1).map(move |y| (x, y))).filter(|&(x, y)| g.get_pixel(x, y).0 != [255, 255, 255]).count();
+        assert!(ink_in(0, 0) > 2000 && ink_in(SIZE.0, 0) > 2000 && ink_in(0, SIZE.1) > 1000, "each panel drawn");
+        assert_eq!(ink_in(SIZE.0, SIZE.1), 0, "the fourth place stays empty");
         std::fs::remove_dir_all(&dir).ok();
     }
 }
