@@ -227,17 +227,6 @@ fn config_keypoints_outside_the_ablation_are_refused() {
     }
 }
 
-/// `rl.spread_update` with pixel observations (burn's learner, not the
-/// dense one it needs) is refused by key, with nothing written.
-#[test]
-fn a_spread_update_for_pixels_is_refused_by_key() {
-    let dir = scratch("spread-pixels");
-    let out = dir.join("run");
-    let err = fails(&["train-rl", "--reward", "sparse", "--obs", "pixels", "--set", "rl.spread_update=true", "--out", p(&out)]);
-    assert!(err.contains("rl.spread_update") && err.contains("dense learner"), "{err}");
-    assert!(!out.exists(), "nothing written for a refused config");
-}
-
 /// `render --size 0` and `collect --workers 0` are refused by flag, with
 /// nothing written.
 #[test]

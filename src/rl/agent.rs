@@ -121,6 +121,9 @@ pub struct PendingUpdate {
 enum PendingWork {
     /// To run at `finish_update`, on the caller's thread.
     InTurn { batch: Batch, obs: Vec<f32>, next: Vec<f32>, noise: UpdateNoise },
+    /// burn's learner, which draws its numbers as it runs: at
+    /// `finish_update`, from a stream forked from the caller's at the start.
+    Burn { batch: Batch, std: f64, rng: ChaCha8Rng },
     /// Running on its own thread with the dense learner.
     Running(JoinHandle<(DenseLearner, UpdateMetrics, Duration)>),
 }
@@ -223,26 +226,23 @@ impl Agent {
         x.clone() + (clamped - x).detach()
     }
 
-    /// Whether the updates are the dense learner's (vector observations on
-    /// the CPU), which `begin_update` needs.
-    pub fn is_dense(&self) -> bool {
-        self.dense.is_some() || self.acting.is_some()
-    }
-
-    /// Starts the update `update(batch, std, rng)` would make, drawing its
-    /// random numbers from `rng` now, as `update` does: on a thread of its
-    /// own with `background` (the actor from before it acts meanwhile), else
-    /// at `finish_update`. Either way `finish_update` gives the same
-    /// networks and metrics as `update` called here. The dense learner only.
-    pub fn begin_update(&mut self, batch: Batch, std: f64, rng: &mut ChaCha8Rng, background: bool) -> Result<PendingUpdate> {
+    /// Starts the update `update(batch, std, rng)` would make. The dense
+    /// learner draws its random numbers from `rng` now, as `update` does, and
+    /// runs on a thread of its own with `background` (the actor from before
+    /// it acts meanwhile), else at `finish_update`; either way
+    /// `finish_update` gives the networks and metrics `update` called here
+    /// would. burn's learner (pixels, a GPU) runs at `finish_update` on a
+    /// stream forked from `rng` here, so its numbers are its own.
+    pub fn begin_update(&mut self, batch: Batch, std: f64, rng: &mut ChaCha8Rng, background: bool) -> PendingUpdate {
         assert!(self.acting.is_none(), "one update in flight at a time");
         let Some(d) = self.dense.as_ref() else {
-            bail!("an update beside several environment steps (rl.spread_update) needs the dense learner: vector observations on the CPU");
+            let rng = ChaCha8Rng::seed_from_u64(rng.random());
+            return PendingUpdate { work: PendingWork::Burn { batch, std, rng } };
         };
         let noise = d.draw_noise(batch.size, std, rng);
         let (obs, next) = (self.obs_values(&batch.obs), self.obs_values(&batch.next_obs));
         if !background {
-            return Ok(PendingUpdate { work: PendingWork::InTurn { batch, obs, next, noise } });
+            return PendingUpdate { work: PendingWork::InTurn { batch, obs, next, noise } };
         }
         let mut learner = self.dense.take().expect("dense");
         self.acting = Some(learner.actor.clone());
@@ -251,7 +251,7 @@ impl Agent {
             let m = learner.update_with(&batch, &obs, &next, &noise);
             (learner, m, t.elapsed())
         });
-        Ok(PendingUpdate { work: PendingWork::Running(handle) })
+        PendingUpdate { work: PendingWork::Running(handle) }
     }
 
     /// Applies an update from `begin_update`; the metrics and how long the
@@ -261,6 +261,11 @@ impl Agent {
             PendingWork::InTurn { batch, obs, next, noise } => {
                 let t = Instant::now();
                 let m = self.dense.as_mut().expect("the dense learner stays home for an update in turn").update_with(&batch, &obs, &next, &noise);
+                (m, t.elapsed())
+            }
+            PendingWork::Burn { batch, std, mut rng } => {
+                let t = Instant::now();
+                let m = self.update(&batch, std, &mut rng);
                 (m, t.elapsed())
             }
             PendingWork::Running(handle) => {
@@ -580,6 +585,39 @@ mod tests {
     fn agent_with(seed: u64, learner: LearnerKind, hidden: usize) -> Agent {
         let cfg = AgentConfig { obs_dim: 6, pixels: None, action_dim: 3, feature_dim: 5, hidden_dim: hidden, lr: 1e-3, critic_tau: 0.05, std_clip: 0.3, shift_pad: 0, seed, learner };
         Agent::new(cfg, &device(ComputeDevice::Flex, seed).unwrap())
+    }
+
+    /// An update begun on its own thread gives the networks `update` gives,
+    /// the caller's stream goes on as after `update`, and until it is
+    /// finished the actor from before it acts; in turn, the same. burn's
+    /// learner runs it at the finish.
+    #[test]
+    fn a_pending_update_is_the_update_and_acts_with_the_actor_before_it() {
+        let b = wide_batch(32, 5);
+        let obs = Obs::Vector(vec![0.3, -0.1, 0.2, 0.0, 1.0, -0.5]);
+        let mut plain = agent_with(2, LearnerKind::Dense, 16);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let before = plain.act(&obs, 0.0, &mut rng);
+        let m = plain.update(&b, 0.4, &mut rng);
+        let after_plain: u64 = rng.random();
+        for background in [true, false] {
+            let mut a = agent_with(2, LearnerKind::Dense, 16);
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            a.act(&obs, 0.0, &mut rng);
+            let pending = a.begin_update(b.clone(), 0.4, &mut rng, background);
+            assert_eq!(rng.random::<u64>(), after_plain, "the update's numbers were drawn at its start");
+            assert_eq!(a.act(&obs, 0.0, &mut rng), before, "the actor from before the update acts (background {background})");
+            let (m2, _) = a.finish_update(pending);
+            assert_eq!((m2.critic_loss, m2.actor_loss), (m.critic_loss, m.actor_loss));
+            assert_eq!(a.dense.as_ref().unwrap(), plain.dense.as_ref().unwrap(), "the same networks and moments (background {background})");
+            assert_ne!(a.act(&obs, 0.0, &mut rng), before, "the updated actor acts after the finish");
+        }
+        let mut burn = agent_with(2, LearnerKind::Burn, 16);
+        let w0 = weights(&burn.actor.clone().valid());
+        let pending = burn.begin_update(b.clone(), 0.4, &mut rng, true);
+        assert_eq!(weights(&burn.actor.clone().valid()), w0, "burn's update waits for the finish");
+        let (m3, _) = burn.finish_update(pending);
+        assert!(m3.critic_loss.is_finite() && weights(&burn.actor.clone().valid()) != w0);
     }
 
     /// A batch of `n` transitions with varied observations, actions and ends.

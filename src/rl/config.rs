@@ -288,7 +288,8 @@ pub struct RlConfig {
     /// act with the actor from before it (a lag of one update). The random
     /// streams are those of `false`, so k = 1 gives `false`'s run; for k > 1
     /// only the lagged actions differ. The same for the same seed with or
-    /// without `overlap`. The dense learner only (vector observations on the CPU).
+    /// without `overlap`. burn's learner (pixels, a GPU) runs the update in
+    /// turn after the steps, from a random stream forked at its start.
     #[serde(default)]
     pub spread_update: bool,
 }
@@ -364,9 +365,6 @@ impl RlConfig {
         }
         if self.demo_resets > 0.0 && self.tracker != TrackerKind::Oracle {
             bail!("rl.demo_resets: the expert's steps before the policy takes over are tracked by the oracle only; set rl.tracker: oracle or rl.demo_resets: 0");
-        }
-        if self.spread_update && self.obs == ObsKind::Pixels {
-            bail!("rl.spread_update: needs the dense learner, which learns from vector observations; rl.obs is pixels (set rl.spread_update: false)");
         }
         if self.batch > self.replay_capacity {
             bail!("rl.batch ({}) is larger than rl.replay_capacity ({})", self.batch, self.replay_capacity);

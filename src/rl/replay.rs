@@ -66,6 +66,7 @@ impl Episode {
 }
 
 /// A sampled batch, row-major.
+#[derive(Clone, Debug)]
 pub struct Batch {
     pub obs: Obs,
     pub action: Vec<f32>,

@@ -214,9 +214,6 @@ pub struct TrainOutcome {
 
 pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report: &dyn Report) -> Result<TrainOutcome> {
     cfg.validate()?;
-    if cfg.spread_update && super::agent::LearnerKind::for_device(kind) != super::agent::LearnerKind::Dense {
-        bail!("rl.spread_update: needs the dense learner, which runs on the CPU; this run's device is {kind:?} (set rl.spread_update: false)");
-    }
     let run_cfg = RunConfig { seed, rl: cfg.clone() };
     let cfg_path = dir.join("config.json");
     let state_path = dir.join("state.json");
@@ -316,7 +313,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
             let watch = Instant::now();
             let (out, metrics, step_times) = if cfg.spread_update {
                 if let Some(b) = batch {
-                    pending = Some(agent.begin_update(b, cfg.stddev(step), &mut rng, cfg.overlap)?);
+                    pending = Some(agent.begin_update(b, cfg.stddev(step), &mut rng, cfg.overlap));
                 }
                 let last_before_next = (step + 1) % cfg.update_every == 0;
                 step_beside_pending(&mut env, &action, &mut agent, &mut pending, last_before_next)
