@@ -71,7 +71,7 @@ rl:
   reward: genflow          # genflow | sparse | task-dense
   obs: flow                # flow | keypoints | pixels | state
   action_space: position   # position (xyz + gripper, rotation held) | full (the robot's whole action)
-  frames: 80000            # environment steps of training
+  frames: 160000           # environment steps of training (26,667 updates at update_every 2)
   action_repeat: 3         # Table 1
   episode_steps: 100       # the paper: episodes of at most 100 steps
   flow_horizon: 0          # env steps the generated flow spans (0: the mean expert episode of the flow model's dataset)
@@ -101,7 +101,7 @@ rl:
   std_to: 0.1
   std_steps: 20000
   std_clip: 0.3
-  update_every: 1          # Table 1: 2; one update per step learns more from each of the few frames a CPU run has
+  update_every: 2          # Table 1 (1: within the seeds' spread per frame, 1.45x fewer frames/s: docs/results/rl-pick-n-place.md)
   replay_capacity: 1000000
   feature_dim: 50
   hidden_dim: 256
@@ -116,7 +116,7 @@ rl:
   tool_offset: false       # obs flow: also the tool's offset from the first frame's 3-D keypoint centroid (decimetres)
   obs_norm: seed-frames    # none | seed-frames: each observation dimension centred and scaled by its seed-frame mean and deviation, then frozen
   overlap: true            # each update runs beside the environment step it follows (two cores; the same results as false)
-  spread_update: false     # true: with update_every > 1, each update runs beside all the steps up to the next (lagged actions)
+  spread_update: true      # each update runs beside both steps up to the next; the second acts with the actor from before it (docs/design/rl.md)
 tracker:
   model:
     channels: 48           # stride-4 feature width
