@@ -778,3 +778,31 @@ fn report_tables_the_runs_from_their_own_records() {
     let err = fails(&["report", "--runs", dir.join("missing").to_str().unwrap()]);
     assert!(err.contains("not a folder"), "{err}");
 }
+
+/// A training start that comes back is not rendered again: the oracle's
+/// binding of its points and its flow are kept from the first visit, and
+/// the episode from it (observations, rewards) is the one a fresh env gives.
+#[test]
+fn a_start_that_comes_back_gives_the_episode_a_fresh_env_gives() {
+    let vector = |o: &Obs| match o {
+        Obs::Vector(v) => v.clone(),
+        Obs::Pixels(_) => panic!("a vector observation"),
+    };
+    let episode = |env: &mut FlowEnv, seed: u64| -> Vec<(Vec<f32>, f64)> {
+        let obs = env.reset(seed, 0).unwrap();
+        let mut out = vec![(vector(&obs), 0.0)];
+        let action: Vec<f32> = (0..env.action_dim()).map(|i| if i % 2 == 0 { 0.6 } else { -0.4 }).collect();
+        for _ in 0..6 {
+            let s = env.step(&action).unwrap();
+            out.push((vector(&s.obs), s.terms.total));
+        }
+        out
+    };
+    let mut revisited = expert_flow_env_with(|c| c.train_starts = 4);
+    let first = episode(&mut revisited, 3);
+    episode(&mut revisited, 2);
+    let again = episode(&mut revisited, 3);
+    let fresh = episode(&mut expert_flow_env_with(|c| c.train_starts = 4), 3);
+    assert_eq!(first, fresh);
+    assert_eq!(again, fresh, "the start from its record plays as from a new render");
+}

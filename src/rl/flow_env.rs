@@ -28,6 +28,14 @@ use crate::sim::{Camera, Renderer};
 use crate::tasks::ExpertNoise;
 use crate::tracker::{LearnedTracker, Observation, OracleTracker, PointTracker, TrackerKind};
 
+/// A start's first frame, as the oracle tracker and the flow used it.
+#[derive(Clone)]
+struct StartRecord {
+    flow: Option<Rc<EpisodeFlow>>,
+    queries: Vec<[f32; 2]>,
+    tracker: OracleTracker,
+}
+
 /// One initial condition's generated flow, reduced to the kept points.
 #[derive(Clone, Debug)]
 pub struct EpisodeFlow {
@@ -87,6 +95,10 @@ pub struct FlowEnv {
     pixels: Option<Renderer>,
     camera: Camera,
     cache: HashMap<u64, Rc<EpisodeFlow>>,
+    /// What a start's first frame gave the oracle (its flow, its query
+    /// points bound to bodies), for the starts that come back: an initial
+    /// condition renders the same frame every time, so it is rendered once.
+    starts: HashMap<u64, StartRecord>,
     flow: Option<EpisodeFlow>,
     tracker: OracleTracker,
     /// The learned tracker, when `rl.tracker: learned`: it sees one rendered
@@ -157,6 +169,7 @@ impl FlowEnv {
             pixels,
             camera,
             cache: HashMap::new(),
+            starts: HashMap::new(),
             flow: None,
             tracker: OracleTracker::new(),
             learned,
@@ -307,27 +320,41 @@ impl FlowEnv {
         self.clock = 0;
         self.subgoal_seen = false;
         self.grip_command = -1.0;
-        let frame = self.env.render(&mut self.renderer, true)?;
-        let seg = self.env.segment(&mut self.renderer)?;
-        let flow = self.episode_flow(seed, &frame, &seg)?;
-        let queries: Vec<[f32; 2]> = match &flow {
-            Some(f) => f.queries.clone(),
+        // The learned tracker sees the first frame itself, so it is rendered every time then.
+        let known = self.starts.get(&seed).filter(|_| self.learned.is_none()).cloned();
+        let (flow, queries) = match known {
+            Some(start) => {
+                self.tracker = start.tracker;
+                (start.flow, start.queries)
+            }
             None => {
-                // No flow model: track points on the object's pixels.
-                let bodies = self.env.task().object_bodies().to_vec();
-                let mask = seg.mask_of(&bodies);
-                let on: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
-                let step = (on.len() / self.cfg.keypoints.max(1)).max(1);
-                on.iter().step_by(step).take(self.cfg.keypoints).map(|&i| [(i % frame.width) as f32 + 0.5, (i / frame.width) as f32 + 0.5]).collect()
+                let frame = self.env.render(&mut self.renderer, true)?;
+                let seg = self.env.segment(&mut self.renderer)?;
+                let flow = self.episode_flow(seed, &frame, &seg)?;
+                let queries: Vec<[f32; 2]> = match &flow {
+                    Some(f) => f.queries.clone(),
+                    None => {
+                        // No flow model: track points on the object's pixels.
+                        let bodies = self.env.task().object_bodies().to_vec();
+                        let mask = seg.mask_of(&bodies);
+                        let on: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
+                        let step = (on.len() / self.cfg.keypoints.max(1)).max(1);
+                        on.iter().step_by(step).take(self.cfg.keypoints).map(|&i| [(i % frame.width) as f32 + 0.5, (i / frame.width) as f32 + 0.5]).collect()
+                    }
+                };
+                let obs = Observation { frame: &frame, segmentation: Some(&seg), camera: &self.camera, world: self.env.world() };
+                self.tracker.start(&obs, &queries)?;
+                if let Some(l) = self.learned.as_mut() {
+                    l.start(&obs, &queries)?;
+                } else if self.cfg.train_starts > 0 || seed >= super::seeds::EVAL_SEED_BASE {
+                    // The starts that come back, as for the flow cache.
+                    self.starts.insert(seed, StartRecord { flow: flow.clone(), queries: queries.clone(), tracker: self.tracker.clone() });
+                }
+                (flow, queries)
             }
         };
-        let obs = Observation { frame: &frame, segmentation: Some(&seg), camera: &self.camera, world: self.env.world() };
-        self.tracker.start(&obs, &queries)?;
-        self.first = match self.learned.as_mut() {
-            Some(l) => {
-                l.start(&obs, &queries)?;
-                queries.iter().map(|q| [q[0] as f64, q[1] as f64]).collect()
-            }
+        self.first = match self.learned {
+            Some(_) => queries.iter().map(|q| [q[0] as f64, q[1] as f64]).collect(),
             None => self.tracked(None),
         };
         self.now = self.first.clone();

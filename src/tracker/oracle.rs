@@ -15,7 +15,7 @@ use crate::sim::{Camera, World};
 const DEPTH_TOLERANCE_M: f64 = 0.01;
 const DEPTH_TOLERANCE_REL: f64 = 0.01;
 
-#[derive(Default)]
+#[derive(Clone, Default)]
 pub struct OracleTracker {
     /// Per query: body it is attached to (None = world) and its position in that body's frame.
     points: Vec<(Option<usize>, Vector3<f64>)>,
