@@ -123,21 +123,12 @@ pub fn train_rl(cfg: &RlConfig, seed: u64, out: &Path, kind: ComputeDevice, json
 pub use crate::rl::{chosen_policy, load_policy, read_run_config, ChosenPolicy, Policy};
 
 #[derive(Serialize)]
-pub struct NoiseEvalRow {
-    pub setting: String,
-    pub gauss: f64,
-    pub drift: f64,
-    pub success_rate: f64,
-    pub mean_return: f64,
-}
-
-#[derive(Serialize)]
 pub struct EvalSummary {
     pub checkpoint: String,
     pub episodes: usize,
     /// `held-out` or `training` starts.
     pub starts: rl::EvalStarts,
-    pub rows: Vec<NoiseEvalRow>,
+    pub rows: Vec<rl::NoiseEvalRow>,
     pub gif: Option<String>,
     /// The networks evaluated.
     pub policy: ChosenPolicy,
@@ -200,18 +191,13 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
             write_gif(&path, &frames, s, s, 10.0)?;
             gif = Some(path.display().to_string());
         }
-        rows.push(NoiseEvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret });
+        rows.push(rl::NoiseEvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret });
     }
     let policy = policy.expect("at least one setting");
     // The run's own record of its held-out success (for `genflow report`),
     // unless the flow was perturbed in a way the run was not trained with.
     if starts == rl::EvalStarts::HeldOut && noise.is_none() {
-        let record = rl::HeldOut {
-            episodes,
-            policy_frame: policy.best.as_ref().map(|b| b.frame),
-            rows: rows.iter().map(|r| rl::HeldOutRow { setting: r.setting.clone(), gauss: r.gauss, drift: r.drift, success_rate: r.success_rate, mean_return: r.mean_return }).collect(),
-        };
-        record.write(dir)?;
+        rl::HeldOut { episodes, policy_frame: policy.best.as_ref().map(|b| b.frame), rows: rows.clone() }.write(dir)?;
     }
     let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, starts, rows, gif, policy };
     emit(&s, json, |s| {
@@ -416,10 +402,9 @@ pub fn report(runs: &Path, out: &Path, json: bool) -> Result<()> {
     if found.is_empty() {
         bail!("--runs {}: no train-rl run folder (config.json with an rl section beside state.json) below it", runs.display());
     }
-    let (md, png) = rl::results::write_report(&found, out)?;
+    let (md, text, png) = rl::results::write_report(&found, out)?;
     let s = ReportSummary { runs: found.len(), evaluated: found.iter().filter(|r| r.heldout.is_some()).count(), markdown: md.display().to_string(), plot: png.map(|p| p.display().to_string()) };
     emit(&s, json, |s| {
-        let text = std::fs::read_to_string(&s.markdown).unwrap_or_default();
         format!("{text}\n{} runs ({} evaluated on held-out starts); report in {}{}", s.runs, s.evaluated, s.markdown, s.plot.as_ref().map_or(String::new(), |p| format!(", curves in {p}")))
     })
 }

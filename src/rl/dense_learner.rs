@@ -384,14 +384,14 @@ fn optim<T: Clone>(net: &T, tensors_mut: fn(&mut T) -> Vec<&mut Vec<f32>>) -> Op
     Optim { adam: Adam::default(), m1: zeroed(net, tensors_mut), m2: zeroed(net, tensors_mut) }
 }
 
-/// mu + clip(N(0, std), -c, c), clamped inside (-1, 1); the draws in burn's order.
-/// `len` draws of clip(N(0, std), -c, c), the noise of one `sample_clipped`.
+/// `len` draws of clip(N(0, std), -c, c), the noise of one `sample_clipped`,
+/// in burn's order.
 fn clipped_noise(len: usize, std: f64, clip: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
     let n = Normal::new(0.0, std.max(1e-8)).expect("a positive std");
     (0..len).map(|_| n.sample(rng).clamp(-clip, clip) as f32).collect()
 }
 
-/// mu + the drawn noise, kept inside (-1, 1).
+/// mu + the drawn noise, clamped inside (-1, 1).
 fn sample_clipped(mu: &[f32], noise: &[f32]) -> Vec<f32> {
     debug_assert_eq!(mu.len(), noise.len());
     mu.iter()

@@ -214,6 +214,13 @@ impl FlowEnv {
         self.flow.as_ref()
     }
 
+    /// Whether start `seed` is met again, so that what it gave is worth
+    /// keeping: the fixed training starts and the evaluation starts (with
+    /// fresh starts every episode, a training start is never seen twice).
+    fn comes_back(&self, seed: u64) -> bool {
+        self.cfg.train_starts > 0 || seed >= super::seeds::EVAL_SEED_BASE
+    }
+
     /// The generated flow of the initial condition of `seed` (made once).
     fn episode_flow(&mut self, seed: u64, frame: &crate::sim::Frame, seg: &crate::sim::Segmentation) -> Result<Option<Rc<EpisodeFlow>>> {
         let Some(generator) = self.generator.clone() else { return Ok(None) };
@@ -234,9 +241,7 @@ impl FlowEnv {
         let tracks = (0..g.flow.t).map(|k| positions(&g.flow, &points, k)).collect();
         let queries = points.iter().map(|&p| g.condition.keypoints[p]).collect();
         let f = Rc::new(EpisodeFlow { tracks, queries });
-        // Keep flows that come back: the fixed training starts and the evaluation starts
-        // (with fresh starts every episode, a training flow is never needed again).
-        if self.cfg.train_starts > 0 || seed >= super::seeds::EVAL_SEED_BASE {
+        if self.comes_back(seed) {
             self.cache.insert(seed, f.clone());
         }
         Ok(Some(f))
@@ -346,8 +351,7 @@ impl FlowEnv {
                 self.tracker.start(&obs, &queries)?;
                 if let Some(l) = self.learned.as_mut() {
                     l.start(&obs, &queries)?;
-                } else if self.cfg.train_starts > 0 || seed >= super::seeds::EVAL_SEED_BASE {
-                    // The starts that come back, as for the flow cache.
+                } else if self.comes_back(seed) {
                     self.starts.insert(seed, StartRecord { flow: flow.clone(), queries: queries.clone(), tracker: self.tracker.clone() });
                 }
                 (flow, queries)

@@ -52,11 +52,12 @@ pub struct HeldOut {
     /// The frame of the networks evaluated (the best training evaluation's), if known.
     pub policy_frame: Option<usize>,
     /// One row per noise setting; the first is the run's own setting.
-    pub rows: Vec<HeldOutRow>,
+    pub rows: Vec<NoiseEvalRow>,
 }
 
+/// One noise setting's evaluation (`genflow eval`'s rows).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct HeldOutRow {
+pub struct NoiseEvalRow {
     pub setting: String,
     pub gauss: f64,
     pub drift: f64,
@@ -226,8 +227,9 @@ pub fn markdown(runs: &[RunResult], base: &Path, grid_png: Option<&str>) -> Stri
 }
 
 /// Writes `results.md` and `success_curves.png` (one panel per task with
-/// runs, a line per run's training evaluations) into `out`; returns their paths.
-pub fn write_report(runs: &[RunResult], out: &Path) -> Result<(PathBuf, Option<PathBuf>)> {
+/// runs, a line per run's training evaluations) into `out`; returns the
+/// Markdown's path and text and the plot's path.
+pub fn write_report(runs: &[RunResult], out: &Path) -> Result<(PathBuf, String, Option<PathBuf>)> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut by_task: BTreeMap<usize, Vec<&RunResult>> = BTreeMap::new();
     for r in runs {
@@ -249,6 +251,7 @@ pub fn write_report(runs: &[RunResult], out: &Path) -> Result<(PathBuf, Option<P
         Some(png)
     };
     let md_path = out.join("results.md");
-    write_atomic(&md_path, markdown(runs, out, grid.as_ref().map(|_| "success_curves.png")).as_bytes())?;
-    Ok((md_path, grid))
+    let text = markdown(runs, out, grid.as_ref().map(|_| "success_curves.png"));
+    write_atomic(&md_path, text.as_bytes())?;
+    Ok((md_path, text, grid))
 }
