@@ -10,7 +10,7 @@ envs:
 collect:
   tasks: [pick-n-place]
   robots: []               # empty: every robot each task has
-  episodes_per_task: 20   # rollouts per (task, robot); the paper: 1200 per task
+  episodes_per_task: 50   # rollouts per (task, robot); the paper: 1200 per task
   size: 128                # square images, pixels (the paper: 480)
   t: 32                    # flow frames
   grid_h: 32               # keypoint grid in the object's box
@@ -51,6 +51,9 @@ flow:
     ddim_steps: 25
     guidance: 3.0
     fill_static: true        # static points take the nearest moving point's motion in training (a smooth field for the autoencoder)
+    prediction: epsilon      # epsilon (the paper's) | sample (x_0) | v: what the UNet predicts
+    centre_latents: false    # diffuse latents less the training mean latent (a zero prediction is the mean flow)
+    samples: 1               # draws averaged per generated flow (the paper: 1)
   vae: {steps: 600, lr: 2.0e-3, batch: 32}
   decoder: {steps: 200, lr: 5.0e-4, batch: 32}
   spatial: {steps: 800, lr: 5.0e-4, batch: 16}
@@ -62,7 +65,7 @@ flow:
   epsilon: 1.0e-8
   cond_drop: 0.1
   min_snr_gamma: null       # e.g. 5: min-SNR loss weighting (Hang et al. 2023); null: the plain MSE. It helped on 262 episodes and hurt on this config's 36 (docs/results/flow-model.md)
-  holdout_every: 10          # every 10th episode is held out
+  holdout_every: 4           # every 4th episode is held out (25 of the quickstart's 100: enough to tell models apart)
   val_every: 50
   checkpoint_every: 100
 rl:

@@ -391,14 +391,22 @@ enum EvalCommand {
         #[arg(long, value_enum, default_value = "flex")]
         device: genflow::nn::ComputeDevice,
     },
-    /// Generated versus true flows on the run's held-out episodes.
+    /// Generated versus true flows on the run's held-out episodes, with each
+    /// condition left out in turn, beside the floors.
     Flow {
         #[arg(long)]
         checkpoint: PathBuf,
         #[arg(long)]
         dataset: PathBuf,
+        /// Sampling seed of the first held-out episode (the j-th uses seed + j).
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Flows drawn and averaged per generated flow (default: the run's flow.model.samples).
+        #[arg(long)]
+        samples: Option<usize>,
+        /// Skip the rows with a condition left out (each costs as much as the model's row).
+        #[arg(long)]
+        no_ablations: bool,
         #[arg(long, value_enum, default_value = "flex")]
         device: genflow::nn::ComputeDevice,
     },
@@ -575,8 +583,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::Eval { command: Some(EvalCommand::Tracker { checkpoint, dataset, frame_step, online, stride, device }), common, .. } => {
             commands::tracker::eval_tracker(&checkpoint, &dataset, frame_step, online, stride, device, common.json)
         }
-        Command::Eval { command: Some(EvalCommand::Flow { checkpoint, dataset, seed, device }), common, .. } => {
-            commands::flow::eval(&checkpoint, &dataset, seed, device, common.json).map(|_| ())
+        Command::Eval { command: Some(EvalCommand::Flow { checkpoint, dataset, seed, samples, no_ablations, device }), common, .. } => {
+            commands::flow::eval(&checkpoint, &dataset, seed, genflow::diffusion::EvalOptions { ablations: !no_ablations, samples }, device, common.json).map(|_| ())
         }
         Command::Eval { command: None, checkpoint, episodes, noise, sweep, starts, device, common } => {
             let Some(checkpoint) = checkpoint else { anyhow::bail!("eval: give --checkpoint runs/NAME (a train-rl run), or use `eval flow` / `eval tracker`") };

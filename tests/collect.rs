@@ -17,7 +17,7 @@ use common::{scratch};
 /// A tiny collect config: small images, a coarse grid, few flow frames.
 fn tiny_config(dir: &Path, robots: &str, episodes: usize) -> PathBuf {
     let text = genflow::config::QUICKSTART
-        .replace("episodes_per_task: 20", &format!("episodes_per_task: {episodes}"))
+        .replace("episodes_per_task: 50", &format!("episodes_per_task: {episodes}"))
         .replace("size: 128                # square", "size: 64                # square")
         .replace("t: 32 ", "t: 8 ")
         .replace("grid_h: 32", "grid_h: 12")

@@ -6,7 +6,7 @@ use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Distribution, Tensor};
-use genflow::diffusion::{AutoencoderConfig, Condition, Reconstruction, ConditioningConfig, Denoiser, FlowModelConfig, Scheduler, UNetConfig};
+use genflow::diffusion::{AutoencoderConfig, Condition, ConditionPart, ConditioningConfig, Denoiser, FlowModelConfig, LatentSpace, Prediction, Reconstruction, Sampling, Scheduler, UNetConfig};
 use genflow::nn::{device, ComputeDevice};
 use std::collections::BTreeMap;
 
@@ -18,7 +18,21 @@ fn tiny() -> FlowModelConfig {
         ddim_steps: 3,
         guidance: 2.0,
         fill_static: true,
+        prediction: Prediction::Epsilon,
+        centre_latents: false,
+        samples: 1,
     }
+}
+
+/// The tests here share burn's one flex device and its generator: each holds
+/// this lock, so that no other test draws between a seed and its draws.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn space() -> LatentSpace {
+    LatentSpace { scale: 1.0, mean: None }
 }
 
 fn condition() -> Condition {
@@ -37,20 +51,53 @@ fn params(m: &impl ModuleSnapshot) -> BTreeMap<String, Vec<u8>> {
 
 #[test]
 fn the_sampler_gives_a_flow_of_the_asked_shape_and_repeats_with_its_seed() {
+    let _serial = serial();
     let dev = device(ComputeDevice::Flex, 0).unwrap();
     let cfg = tiny();
     let ae = cfg.init_autoencoder(&dev);
     let den = cfg.init_denoiser(16, &dev);
-    let flow = den.generate(&ae, &condition(), 5, 8, 8, 1.0, 3, 2.0, 9, &dev);
+    let one = Sampling::of(&cfg);
+    let flow = den.generate(&ae, &condition(), [5, 8, 8], &space(), &one, 9, &dev);
     assert_eq!(flow.shape(), [3, 5, 8, 8]);
     assert!(flow.data.iter().all(|x| x.is_finite()));
-    assert_eq!(flow, den.generate(&ae, &condition(), 5, 8, 8, 1.0, 3, 2.0, 9, &dev), "same seed, same flow");
-    assert_ne!(flow, den.generate(&ae, &condition(), 5, 8, 8, 1.0, 3, 2.0, 10, &dev));
+    assert_eq!(flow, den.generate(&ae, &condition(), [5, 8, 8], &space(), &one, 9, &dev), "same seed, same flow");
+    assert_ne!(flow, den.generate(&ae, &condition(), [5, 8, 8], &space(), &one, 10, &dev));
     assert_eq!(Scheduler::stable_diffusion().ddim_timesteps(3).len(), 3);
+    // Averaged draws, each target kind, and a condition left out: each a flow of its own.
+    let averaged = den.generate(&ae, &condition(), [5, 8, 8], &space(), &Sampling { samples: 3, ..one }, 9, &dev);
+    assert_eq!(averaged.shape(), [3, 5, 8, 8]);
+    assert_ne!(averaged, flow);
+    assert_eq!(averaged, den.generate(&ae, &condition(), [5, 8, 8], &space(), &Sampling { samples: 3, ..one }, 9, &dev));
+    for p in [Prediction::Sample, Prediction::V] {
+        let f = den.generate(&ae, &condition(), [5, 8, 8], &space(), &Sampling { prediction: p, ..one }, 9, &dev);
+        assert!(f.data.iter().all(|x| x.is_finite()) && f != flow, "{p:?}");
+    }
+    for part in [ConditionPart::Text, ConditionPart::Image, ConditionPart::Keypoints] {
+        assert_ne!(den.generate(&ae, &condition(), [5, 8, 8], &space(), &Sampling { drop: Some(part), ..one }, 9, &dev), flow, "{part:?} left out");
+    }
+}
+
+/// With centred latents, the latent the sampler ends on is moved by the
+/// training mean before decoding: a mean of zero changes nothing, another
+/// mean moves the flow.
+#[test]
+fn a_centred_latent_space_adds_its_mean_before_decoding() {
+    let _serial = serial();
+    let dev = device(ComputeDevice::Flex, 4).unwrap();
+    let cfg = tiny();
+    let ae = cfg.init_autoencoder(&dev);
+    let den = cfg.init_denoiser(16, &dev);
+    let one = Sampling::of(&cfg);
+    let plain = den.generate(&ae, &condition(), [5, 8, 8], &space(), &one, 3, &dev);
+    let zero = LatentSpace { scale: 1.0, mean: Some(vec![0.0; 5 * 4 * 2 * 2]) };
+    assert_eq!(den.generate(&ae, &condition(), [5, 8, 8], &zero, &one, 3, &dev), plain);
+    let shifted = LatentSpace { scale: 1.0, mean: Some((0..5 * 4 * 2 * 2).map(|i| (i % 7) as f32 * 0.3).collect()) };
+    assert_ne!(den.generate(&ae, &condition(), [5, 8, 8], &shifted, &one, 3, &dev), plain);
 }
 
 #[test]
 fn fresh_motion_modules_leave_the_spatial_unet_unchanged() {
+    let _serial = serial();
     let dev = device(ComputeDevice::Flex, 1).unwrap();
     let cfg = tiny();
     let den = cfg.init_denoiser(16, &dev);
@@ -75,6 +122,7 @@ fn denoiser_loss(den: &Denoiser, dev: &burn::tensor::Device, motion: bool) -> Te
 
 #[test]
 fn the_motion_stage_changes_only_motion_modules_and_lora() {
+    let _serial = serial();
     let dev = device(ComputeDevice::Flex, 2).unwrap().autodiff();
     let cfg = tiny();
     let mut den = cfg.init_denoiser(16, &dev);
@@ -99,6 +147,7 @@ fn the_motion_stage_changes_only_motion_modules_and_lora() {
 
 #[test]
 fn a_few_denoiser_steps_on_a_fixed_batch_lower_the_loss() {
+    let _serial = serial();
     let dev = device(ComputeDevice::Flex, 3).unwrap().autodiff();
     let mut den = tiny().init_denoiser(16, &dev);
     let mut opt = AdamWConfig::new().init();
@@ -115,6 +164,7 @@ fn a_few_denoiser_steps_on_a_fixed_batch_lower_the_loss() {
 
 #[test]
 fn a_saved_and_loaded_checkpoint_gives_the_same_samples() {
+    let _serial = serial();
     let dev = device(ComputeDevice::Flex, 4).unwrap();
     let cfg = tiny();
     let ae = cfg.init_autoencoder(&dev);
@@ -129,8 +179,8 @@ fn a_saved_and_loaded_checkpoint_gives_the_same_samples() {
     let mut den2 = cfg.init_denoiser(16, &dev2);
     ae2.load_from(&mut SafetensorsStore::from_file(&pa)).unwrap();
     den2.load_from(&mut SafetensorsStore::from_file(&pd)).unwrap();
-    let a = den.generate(&ae, &condition(), 4, 8, 8, 1.0, 3, 2.0, 5, &dev);
-    let b = den2.generate(&ae2, &condition(), 4, 8, 8, 1.0, 3, 2.0, 5, &dev2);
+    let a = den.generate(&ae, &condition(), [4, 8, 8], &space(), &Sampling::of(&cfg), 5, &dev);
+    let b = den2.generate(&ae2, &condition(), [4, 8, 8], &space(), &Sampling::of(&cfg), 5, &dev2);
     assert_eq!(a, b);
     std::fs::remove_dir_all(&dir).ok();
 }

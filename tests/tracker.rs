@@ -38,7 +38,7 @@ fn tiny_config(dir: &Path, steps: usize, name: &str) -> PathBuf {
 "
     );
     let text = format!("{}{}{}", &q[..start], tracker, &q[end..])
-        .replace("episodes_per_task: 20", "episodes_per_task: 5")
+        .replace("episodes_per_task: 50", "episodes_per_task: 5")
         .replace("size: 128                # square", "size: 64                # square")
         .replace("grid_h: 32", "grid_h: 8")
         .replace("grid_w: 32", "grid_w: 8")

@@ -13,7 +13,7 @@ use common::{csv_without, same_file, genflow, ok};
 fn tiny_config(dir: &Path, steps: usize) -> PathBuf {
     let q = genflow::config::QUICKSTART;
     let mut text = q
-        .replace("episodes_per_task: 20", "episodes_per_task: 5")
+        .replace("episodes_per_task: 50", "episodes_per_task: 5")
         .replace("size: 128                # square", "size: 64                # square")
         .replace("t: 32 ", "t: 4 ")
         .replace("grid_h: 32", "grid_h: 8")
@@ -24,7 +24,7 @@ fn tiny_config(dir: &Path, steps: usize) -> PathBuf {
         .replace("dim: 64", "dim: 16")
         .replace("keypoint_stride: 4", "keypoint_stride: 2")
         .replace("ddim_steps: 25", "ddim_steps: 3")
-        .replace("holdout_every: 10", "holdout_every: 5")
+        .replace("holdout_every: 4 ", "holdout_every: 5 ")
         .replace("val_every: 50", "val_every: 2")
         .replace("checkpoint_every: 100", "checkpoint_every: 2");
     for stage in ["vae", "decoder", "spatial", "motion", "joint"] {
@@ -61,15 +61,30 @@ fn train_generate_and_evaluate_on_a_tiny_dataset() {
 
     let eval = ok(&["eval", "flow", "--checkpoint", run.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--json"]);
     let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
-    for k in ["model", "zero_motion", "mean_flow"] {
-        assert!(e[k]["ade"].as_f64().unwrap().is_finite(), "{k}: {eval}");
-    }
+    let rows: Vec<(&str, f64)> = e["rows"].as_array().unwrap().iter().map(|r| (r["name"].as_str().unwrap(), r["errors"]["ade"].as_f64().unwrap())).collect();
+    let names: Vec<&str> = rows.iter().map(|r| r.0).collect();
+    assert_eq!(names, ["model", "model, no text", "model, no image", "model, no keypoints", "autoencoder", "oracle points", "mean flow", "zero motion"], "{eval}");
+    assert!(rows.iter().all(|r| r.1.is_finite()), "{eval}");
     assert!(run.join("eval_flow.png").is_file());
     let flow = dir.join("g.npz");
     ok(&["generate", "--checkpoint", run.to_str().unwrap(), "--robot", "sphere", "--seed", "2", "--out", flow.to_str().unwrap()]);
     let mut z = genflow::io::NpzReader::open(&flow).unwrap();
     z.f64_shaped("flow", &[3, 4, 8, 8]).unwrap();
     assert!(dir.join("g.png").is_file() && dir.join("g.gif").is_file());
+
+    // Centred latents with another target: trained, recorded, sampled with averaged draws.
+    let centred = dir.join("centred");
+    ok(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", centred.to_str().unwrap(), "--stage", "joint",
+        "--set", "flow.model.centre_latents=true", "--set", "flow.model.prediction=v"]);
+    let st: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(centred.join("state.json")).unwrap()).unwrap();
+    assert_eq!(st["latent_mean"].as_array().map(|m| m.len()), Some(4 * 4 * 2 * 2), "[T, c, h, w] means");
+    let eval = ok(&["eval", "flow", "--checkpoint", centred.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--samples", "2", "--no-ablations", "--json"]);
+    let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
+    assert_eq!(e["samples"], 2);
+    assert_eq!(e["rows"].as_array().unwrap().len(), 5, "{eval}");
+    let bad = genflow(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--set", "flow.model.samples=0"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("flow.model.samples"));
+    assert!(!dir.join("bad").exists(), "nothing written for a refused config");
 
     // Another config into the same run folder is refused.
     let other = dir.join("other.yaml");

@@ -203,7 +203,8 @@ pub fn flow(steps: usize, paper: bool, json: bool) -> Result<FlowBench> {
         }
         let (ae, den) = (m.init_autoencoder(&dev), m.init_denoiser(size, &dev));
         let start = Instant::now();
-        den.generate(&ae, &cond, t, h, w, 1.0, m.ddim_steps, m.guidance, 0, &dev);
+        let space = crate::diffusion::LatentSpace { scale: 1.0, mean: None };
+        den.generate(&ae, &cond, [t, h, w], &space, &crate::diffusion::Sampling::of(m), 0, &dev);
         out.generate_seconds.push((name, start.elapsed().as_secs_f64()));
     }
     emit(&out, json, |o| {

@@ -9,8 +9,8 @@ use std::time::Instant;
 
 use super::emit;
 use crate::diffusion::{Condition, FlowGenerator};
-use crate::flow::{draw_tracks, grid_in_box, point_tracks, FlowErrors};
-use crate::diffusion::EvalFlow;
+use crate::flow::{draw_tracks, grid_in_box, point_tracks};
+use crate::diffusion::{EvalFlow, EvalOptions};
 use crate::io::{write_gif, write_png, Npz};
 use crate::nn::{device, ComputeDevice};
 use crate::robots::RobotKind;
@@ -94,15 +94,19 @@ pub fn generate(checkpoint: &Path, source: Source, seed: u64, out: &Path, kind: 
 }
 
 /// `eval flow`: the library's evaluation (`diffusion::evaluate`), printed.
-pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevice, json: bool) -> Result<EvalFlow> {
-    let e = crate::diffusion::evaluate(checkpoint, dataset, seed, kind)?;
+pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions, kind: ComputeDevice, json: bool) -> Result<EvalFlow> {
+    let e = crate::diffusion::evaluate(checkpoint, dataset, seed, opts, kind)?;
     emit(&e, json, |e| {
-        let row = |name: &str, f: &FlowErrors| format!("{name:<12} {:>8.2} {:>8.2} {:>12.2} {:>10.1} {:>9.1}%", f.ade, f.fde, f.translation_error, f.rotation_error, 100.0 * f.visibility_accuracy);
-        format!(
-            "{} held-out episodes ({:.2} s per generated flow); errors in pixels:\n{:<12} {:>8} {:>8} {:>12} {:>10} {:>10}\n{}\n{}\n{}\n{}\ngenerated (left) and true (right) tracks: {}",
-            e.episodes, e.seconds_per_flow, "", "ADE", "FDE", "translation", "rotation", "visibility",
-            row("model", &e.model), row("autoencoder", &e.autoencoder), row("zero motion", &e.zero_motion), row("mean flow", &e.mean_flow), e.picture
-        )
+        let mut s = format!(
+            "{} held-out episodes, sampling seed {}, {} draw(s) averaged per flow ({:.2} s per generated flow); errors in pixels:\n{:<20} {:>8} {:>8} {:>12} {:>10} {:>10}\n",
+            e.episodes, e.seed, e.samples, e.seconds_per_flow, "", "ADE", "FDE", "translation", "rotation", "visibility"
+        );
+        for r in &e.rows {
+            let f = &r.errors;
+            s.push_str(&format!("{:<20} {:>8.2} {:>8.2} {:>12.2} {:>10.1} {:>9.1}%\n", r.name, f.ade, f.fde, f.translation_error, f.rotation_error, 100.0 * f.visibility_accuracy));
+        }
+        s.push_str(&format!("generated (left) and true (right) tracks: {}", e.picture));
+        s
     })?;
     Ok(e)
 }

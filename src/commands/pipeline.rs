@@ -32,7 +32,8 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
     let t = Instant::now();
     let rows = crate::diffusion::train(&cfg.flow, &dataset, &flow_dir, cfg.pipeline.flow_stage, kind, cfg.seed, super::report_for(json))?;
     super::train::summarise(&rows, &flow_dir, json)?;
-    let flow_eval = super::flow::eval(&flow_dir, &dataset, cfg.seed, kind, json)?;
+    // The ablation rows would triple the evaluation; `eval flow` has them.
+    let flow_eval = super::flow::eval(&flow_dir, &dataset, cfg.seed, crate::diffusion::EvalOptions { ablations: false, samples: None }, kind, json)?;
     times.push(("train-flow + eval flow", t.elapsed().as_secs_f64()));
 
     eprintln!("[3/4] train-rl -> {}", rl_dir.display());
@@ -80,16 +81,16 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
         md.push('\n');
     }
     md.push_str(&format!(
-        "Dataset: {} episodes kept, {:.1} episodes/s.\n\nFlow model, held-out episodes (pixels at {} px): ADE {:.2} (zero motion {:.2}, mean flow {:.2}), FDE {:.2}, centroid translation error {:.2}.\n\n",
+        "Dataset: {} episodes kept, {:.1} episodes/s.\n\nFlow model, {} held-out episodes (pixels at {} px):\n\n| flow | ADE | FDE | centroid translation error |\n|---|---|---|---|\n",
         collected.kept.values().sum::<usize>(),
         collected.episodes_per_s,
+        flow_eval.episodes,
         cfg.collect.size,
-        flow_eval.model.ade,
-        flow_eval.zero_motion.ade,
-        flow_eval.mean_flow.ade,
-        flow_eval.model.fde,
-        flow_eval.model.translation_error
     ));
+    for r in &flow_eval.rows {
+        md.push_str(&format!("| {} | {:.2} | {:.2} | {:.2} |\n", r.name, r.errors.ade, r.errors.fde, r.errors.translation_error));
+    }
+    md.push('\n');
     md.push_str("Evaluation during training:\n\n| frame | success | mean return |\n|---|---|---|\n");
     for e in &trained.evals {
         md.push_str(&format!("| {} | {:.0}% | {:.2} |\n", e.frame, 100.0 * e.success_rate, e.mean_return));

@@ -1,14 +1,15 @@
 //! `eval flow`: a trained flow model on its held-out episodes, generated
-//! flow against the truth on the filtered points, beside the autoencoder
-//! alone, zero motion and the mean flow of the training episodes.
+//! flow against the truth on the filtered points, with each condition left
+//! out in turn, beside the floors: the autoencoder alone, the oracle point
+//! predictor, the mean flow of the training episodes and zero motion.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use image::RgbImage;
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
 
-use super::{Condition, Run};
+use super::{Condition, ConditionPart, OraclePredictor, Run, Sampling};
 use crate::data::Dataset;
 use crate::flow::{apply_displacement, draw_tracks, flow_errors, mean_displacement, point_tracks, zero_motion, Flow, FlowErrors};
 use crate::io::write_png;
@@ -23,12 +24,11 @@ fn reconstruct(ae: &super::Autoencoder, flow: &Flow, keypoints: &[[f32; 2]], siz
 }
 
 
-#[derive(Serialize, Default, Clone, Copy)]
-struct Scores {
-    model: FlowErrors,
-    autoencoder: FlowErrors,
-    zero_motion: FlowErrors,
-    mean_flow: FlowErrors,
+/// One row of `eval flow`: a flow source and its mean errors over the held-out episodes.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalRow {
+    pub name: String,
+    pub errors: FlowErrors,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -36,13 +36,23 @@ pub struct EvalFlow {
     pub checkpoint: String,
     pub dataset: String,
     pub episodes: usize,
-    pub model: FlowErrors,
-    /// The true flow through the autoencoder alone: the floor the model can reach.
-    pub autoencoder: FlowErrors,
-    pub zero_motion: FlowErrors,
-    pub mean_flow: FlowErrors,
+    /// The sampling seed of the first held-out episode (episode j uses seed + j).
+    pub seed: u64,
+    /// Flows drawn and averaged per generated flow.
+    pub samples: usize,
+    /// The model, the model with one condition left out at sampling, and the
+    /// floors: the true flow through the autoencoder alone, the oracle point
+    /// predictor, the mean flow of the training episodes and zero motion.
+    pub rows: Vec<EvalRow>,
     pub seconds_per_flow: f64,
     pub picture: String,
+}
+
+impl EvalFlow {
+    /// The row named `name`.
+    pub fn row(&self, name: &str) -> Option<&FlowErrors> {
+        self.rows.iter().find(|r| r.name == name).map(|r| &r.errors)
+    }
 }
 
 fn add(a: &mut FlowErrors, b: &FlowErrors, n: f64) {
@@ -53,9 +63,27 @@ fn add(a: &mut FlowErrors, b: &FlowErrors, n: f64) {
     a.visibility_accuracy += b.visibility_accuracy / n;
 }
 
+/// Row names, in the order printed.
+pub const MODEL: &str = "model";
+const ABLATIONS: [(&str, ConditionPart); 3] = [("model, no text", ConditionPart::Text), ("model, no image", ConditionPart::Image), ("model, no keypoints", ConditionPart::Keypoints)];
+pub const AUTOENCODER: &str = "autoencoder";
+pub const ORACLE: &str = "oracle points";
+pub const MEAN_FLOW: &str = "mean flow";
+pub const ZERO_MOTION: &str = "zero motion";
+
+/// What `eval flow` computes beyond the model's row and the floors.
+#[derive(Clone, Copy, Debug)]
+pub struct EvalOptions {
+    /// The rows with one condition left out at sampling (each costs as much as the model's row).
+    pub ablations: bool,
+    /// Flows drawn and averaged per generated flow; `None`: the run's `flow.model.samples`.
+    pub samples: Option<usize>,
+}
+
 /// Held-out episodes of the run: generated flow vs truth on the filtered
-/// points, beside zero motion and the mean flow of the training episodes.
-pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevice) -> Result<EvalFlow> {
+/// points, with each condition left out in turn, beside the floors.
+pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions, kind: ComputeDevice) -> Result<EvalFlow> {
+    let ablations = opts.ablations;
     let run = Run::open(checkpoint)?;
     let ds = Dataset::open(dataset)?;
     let st = &run.state;
@@ -66,59 +94,83 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, kind: ComputeDevic
     let dev = device(kind, seed)?;
     let ae = run.load_autoencoder(&dev)?;
     let den = run.load_denoiser(&dev)?;
-    let scale = st.latent_scale.context("the run has no trained denoiser yet")?;
+    let space = run.latent_space()?;
     let m = &run.config.model;
+    let mut sampling = Sampling::of(m);
+    if let Some(k) = opts.samples {
+        if k == 0 {
+            bail!("--samples: expected at least 1 flow per generated flow, got 0");
+        }
+        sampling.samples = k;
+    }
+    let train: Vec<usize> = st.train_episodes.iter().copied().filter(|&i| i < ds.len()).collect();
     // Mean displacement per task over training episodes.
     let mut means = std::collections::HashMap::new();
-    for &i in &st.train_episodes {
-        if i < ds.len() {
-            means.entry(ds.manifest.episodes[i].task.clone()).or_insert_with(Vec::new).push(ds.sample(i)?.flow);
-        }
+    for &i in &train {
+        means.entry(ds.manifest.episodes[i].task.clone()).or_insert_with(Vec::new).push(ds.sample(i)?.flow);
     }
     let means: std::collections::HashMap<String, Vec<(f32, f32, f32)>> = means.into_iter().map(|(k, v)| { let r: Vec<&Flow> = v.iter().collect(); (k, mean_displacement(&r)) }).collect();
-    let mut s = Scores::default();
+    let oracle = OraclePredictor::fit(&ds, &train)?;
+    let mut names = vec![MODEL];
+    if ablations {
+        names.extend(ABLATIONS.iter().map(|a| a.0));
+    }
+    names.extend([AUTOENCODER, ORACLE, MEAN_FLOW, ZERO_MOTION]);
+    let mut rows: Vec<EvalRow> = names.iter().map(|n| EvalRow { name: n.to_string(), errors: FlowErrors::default() }).collect();
     let n = held.len() as f64;
     let mut secs = 0.0;
     let mut picture = None;
     for (j, &i) in held.iter().enumerate() {
         let sample = ds.sample(i)?;
         let cond = Condition { text: sample.entry.text.clone(), image: sample.first_frame.clone(), size: sample.size, keypoints: sample.keypoints.chunks(2).map(|p| [p[0], p[1]]).collect() };
-        let t0 = Instant::now();
-        let generated = den.generate(&ae, &cond, st.t, st.h, st.w, scale, m.ddim_steps, m.guidance, seed.wrapping_add(j as u64), &dev);
-        secs += t0.elapsed().as_secs_f64() / n;
         let pts: Vec<usize> = sample.filtered_indices.iter().map(|&p| p as usize).collect();
-        add(&mut s.model, &flow_errors(&generated, &sample.flow, &pts), n);
-        add(&mut s.zero_motion, &flow_errors(&zero_motion(&sample.flow), &sample.flow, &pts), n);
-        let recon = reconstruct(&ae, &sample.flow, &cond.keypoints, sample.size, m.fill_static, &dev);
-        add(&mut s.autoencoder, &flow_errors(&recon, &sample.flow, &pts), n);
-        let mean = means.get(&sample.entry.task).map(|d| apply_displacement(&sample.flow, d)).unwrap_or_else(|| zero_motion(&sample.flow));
-        add(&mut s.mean_flow, &flow_errors(&mean, &sample.flow, &pts), n);
+        let draw_seed = seed.wrapping_add(j as u64);
+        let t0 = Instant::now();
+        let generated = den.generate(&ae, &cond, [st.t, st.h, st.w], &space, &sampling, draw_seed, &dev);
+        secs += t0.elapsed().as_secs_f64() / n;
+        let mut flows: Vec<(&str, Flow)> = vec![(MODEL, generated.clone())];
+        if ablations {
+            for (name, part) in ABLATIONS {
+                let without = Sampling { drop: Some(part), ..sampling };
+                flows.push((name, den.generate(&ae, &cond, [st.t, st.h, st.w], &space, &without, draw_seed, &dev)));
+            }
+        }
+        flows.push((AUTOENCODER, reconstruct(&ae, &sample.flow, &cond.keypoints, sample.size, m.fill_static, &dev)));
+        flows.push((ORACLE, oracle.predict(&sample)?.unwrap_or_else(|| zero_motion(&sample.flow))));
+        flows.push((MEAN_FLOW, means.get(&sample.entry.task).map(|d| apply_displacement(&sample.flow, d)).unwrap_or_else(|| zero_motion(&sample.flow))));
+        flows.push((ZERO_MOTION, zero_motion(&sample.flow)));
+        for (name, flow) in &flows {
+            let row = rows.iter_mut().find(|r| r.name == *name).expect("a named row");
+            add(&mut row.errors, &flow_errors(flow, &sample.flow, &pts), n);
+        }
         if picture.is_none() {
-            // Generated (left) beside true (right) tracks.
-            let sz = sample.size as u32;
-            let base = RgbImage::from_raw(sz, sz, sample.first_frame.clone()).expect("S x S x 3");
-            let (mut a, mut b) = (base.clone(), base);
-            let r = (sample.size as i32 / 128).max(1);
-            draw_tracks(&mut a, &point_tracks(&generated, &pts), r);
-            draw_tracks(&mut b, &point_tracks(&sample.flow, &pts), r);
-            let mut both = RgbImage::new(2 * sz + 4, sz);
-            image::imageops::replace(&mut both, &a, 0, 0);
-            image::imageops::replace(&mut both, &b, (sz + 4) as i64, 0);
-            let path = checkpoint.join("eval_flow.png");
-            write_png(&both, &path)?;
-            picture = Some(path.display().to_string());
+            picture = Some(write_picture(checkpoint, &sample, &generated, &pts)?);
         }
     }
-    let e = EvalFlow {
+    Ok(EvalFlow {
         checkpoint: checkpoint.display().to_string(),
         dataset: dataset.display().to_string(),
         episodes: held.len(),
-        model: s.model,
-        autoencoder: s.autoencoder,
-        zero_motion: s.zero_motion,
-        mean_flow: s.mean_flow,
+        seed,
+        samples: sampling.samples,
+        rows,
         seconds_per_flow: secs,
         picture: picture.unwrap_or_default(),
-    };
-    Ok(e)
+    })
+}
+
+/// Generated (left) beside true (right) tracks of one episode: `eval_flow.png`.
+fn write_picture(checkpoint: &Path, sample: &crate::data::FlowSample, generated: &Flow, pts: &[usize]) -> Result<String> {
+    let sz = sample.size as u32;
+    let base = RgbImage::from_raw(sz, sz, sample.first_frame.clone()).expect("S x S x 3");
+    let (mut a, mut b) = (base.clone(), base);
+    let r = (sample.size as i32 / 128).max(1);
+    draw_tracks(&mut a, &point_tracks(generated, pts), r);
+    draw_tracks(&mut b, &point_tracks(&sample.flow, pts), r);
+    let mut both = RgbImage::new(2 * sz + 4, sz);
+    image::imageops::replace(&mut both, &a, 0, 0);
+    image::imageops::replace(&mut both, &b, (sz + 4) as i64, 0);
+    let path = checkpoint.join("eval_flow.png");
+    write_png(&both, &path)?;
+    Ok(path.display().to_string())
 }

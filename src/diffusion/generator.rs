@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use burn::tensor::Device;
 use std::path::Path;
 
-use super::{Autoencoder, Condition, Denoiser, Run};
+use super::{Autoencoder, Condition, Denoiser, LatentSpace, Run, Sampling};
 use crate::env::Env;
 use crate::flow::{grid_in_box, moving_mask, resample_indices, sample_points, segment_mask, Detector, FilterConfig, Flow, SegmentationDetector};
 use crate::tasks::ExpertNoise;
@@ -18,10 +18,10 @@ pub struct FlowGenerator {
     pub run: Run,
     autoencoder: Autoencoder,
     denoiser: Denoiser,
-    latent_scale: f32,
+    space: LatentSpace,
     pub filters: FilterConfig,
-    pub ddim_steps: usize,
-    pub guidance: f32,
+    /// DDIM steps, guidance and draws per flow (the run's config; RL may set fewer steps).
+    pub sampling: Sampling,
     device: Device,
 }
 
@@ -38,7 +38,7 @@ impl FlowGenerator {
     /// Loads the run in `dir` (its autoencoder and denoiser must be trained).
     pub fn open(dir: &Path, device: Device) -> Result<Self> {
         let run = Run::open(dir)?;
-        let latent_scale = run.state.latent_scale.with_context(|| format!("{}: the flow model has no trained denoiser yet", dir.display()))?;
+        let space = run.latent_space()?;
         let autoencoder = run.load_autoencoder(&device)?;
         let denoiser = run.load_denoiser(&device)?;
         // Runs trained before the filters were recorded read them from their dataset.
@@ -49,9 +49,8 @@ impl FlowGenerator {
                 .and_then(|m| super::train::dataset_filters(&m))
                 .with_context(|| format!("{}: the run does not record its point filters, and its dataset {} does not give them", dir.display(), run.state.dataset))?,
         };
-        let m = &run.config.model;
-        let (ddim_steps, guidance) = (m.ddim_steps, m.guidance);
-        Ok(Self { run, autoencoder, denoiser, latent_scale, filters, ddim_steps, guidance, device })
+        let sampling = Sampling::of(&run.config.model);
+        Ok(Self { run, autoencoder, denoiser, space, filters, sampling, device })
     }
 
     /// Image size the model was trained on.
@@ -67,7 +66,7 @@ impl FlowGenerator {
     /// A flow for `cond`, unfiltered.
     pub fn generate(&self, cond: &Condition, seed: u64) -> Flow {
         let st = &self.run.state;
-        self.denoiser.generate(&self.autoencoder, cond, st.t, st.h, st.w, self.latent_scale, self.ddim_steps, self.guidance, seed, &self.device)
+        self.denoiser.generate(&self.autoencoder, cond, [st.t, st.h, st.w], &self.space, &self.sampling, seed, &self.device)
     }
 
     /// Renders the environment's current state and generates its flow.

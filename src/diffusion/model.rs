@@ -6,7 +6,7 @@ use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use super::{guide, Autoencoder, AutoencoderConfig, Conditioning, ConditioningConfig, Scheduler, UNet, UNetConfig};
+use super::{guide, Autoencoder, AutoencoderConfig, Conditioning, ConditioningConfig, Prediction, Scheduler, UNet, UNetConfig};
 use crate::flow::Flow;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -26,6 +26,59 @@ pub struct FlowModelConfig {
     /// the reconstruction error. Off: the flow as tracked.
     #[serde(default)]
     pub fill_static: bool,
+    /// What the UNet predicts: `epsilon` (the paper's), `sample` (x_0) or `v`.
+    #[serde(default)]
+    pub prediction: Prediction,
+    /// Diffuse each latent minus the training set's mean latent (per frame,
+    /// channel and position), so that a prediction of zero is the average
+    /// flow rather than no motion. Off (the paper's): the latent itself.
+    #[serde(default)]
+    pub centre_latents: bool,
+    /// Flows drawn per generated flow and averaged point by point (their
+    /// displacements; visibility by majority). 1 (the paper's): one draw.
+    #[serde(default = "one")]
+    pub samples: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// How the denoiser's latents map onto the autoencoder's:
+/// z = x / scale + mean (mean per frame, channel and position, or none).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LatentSpace {
+    pub scale: f32,
+    /// [T, c, h, w] values, when the run centres its latents.
+    pub mean: Option<Vec<f32>>,
+}
+
+/// One part of a flow's condition.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConditionPart {
+    Text,
+    Image,
+    Keypoints,
+}
+
+/// How a flow is sampled: DDIM steps, guidance, the flows averaged, the
+/// network's target, and a condition left out (its tokens zeroed, as the
+/// unconditional branch of guidance has all of them; for ablations).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sampling {
+    pub steps: usize,
+    pub guidance: f32,
+    pub samples: usize,
+    pub prediction: Prediction,
+    pub drop: Option<ConditionPart>,
+}
+
+impl Sampling {
+    /// The model config's own settings.
+    pub fn of(m: &FlowModelConfig) -> Self {
+        Self { steps: m.ddim_steps, guidance: m.guidance, samples: m.samples.max(1), prediction: m.prediction, drop: None }
+    }
 }
 
 /// The conditioning encoders and the UNet, trained together.
@@ -36,6 +89,18 @@ pub struct Denoiser {
 }
 
 impl FlowModelConfig {
+    /// Checks what serde cannot (keys under `flow.model`).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        self.conditioning.validate()?;
+        if self.samples == 0 {
+            anyhow::bail!("flow.model.samples: expected at least 1 flow per generated flow, got 0");
+        }
+        if self.ddim_steps == 0 {
+            anyhow::bail!("flow.model.ddim_steps: expected at least 1, got 0");
+        }
+        Ok(())
+    }
+
     pub fn init_autoencoder(&self, device: &Device) -> Autoencoder {
         self.autoencoder.init(device)
     }
@@ -163,35 +228,59 @@ pub fn normalise_points(points: &[[f32; 2]], size: usize) -> Vec<[f32; 2]> {
 impl Denoiser {
     /// Context tokens for a batch of conditions (each with the same image size).
     pub fn context(&self, conds: &[&Condition], grid_w: usize, device: &Device) -> Tensor<3> {
+        self.context_without(conds, grid_w, None, device)
+    }
+
+    /// The context with one part's tokens zeroed (`None`: all of it).
+    pub fn context_without(&self, conds: &[&Condition], grid_w: usize, drop: Option<ConditionPart>, device: &Device) -> Tensor<3> {
         let images = Tensor::cat(conds.iter().map(|c| image_tensor(&c.image, c.size, device)).collect(), 0);
         let texts: Vec<&str> = conds.iter().map(|c| c.text.as_str()).collect();
         let points: Vec<Vec<[f32; 2]>> = conds.iter().map(|c| normalise_points(&c.keypoints, c.size)).collect();
-        self.conditioning.context(&texts, images, &points, grid_w)
+        let c = &self.conditioning;
+        let mut parts = [c.encode_text(&texts, device), c.encode_image(images), c.encode_keypoints(&points, grid_w, device)];
+        if let Some(d) = drop {
+            let i = match d {
+                ConditionPart::Text => 0,
+                ConditionPart::Image => 1,
+                ConditionPart::Keypoints => 2,
+            };
+            parts[i] = parts[i].zeros_like();
+        }
+        Tensor::cat(parts.to_vec(), 1)
     }
 
     /// Generates a flow of `t` frames on an `h` x `w` grid with DDIM and
-    /// classifier-free guidance; the same seed gives the same flow.
+    /// classifier-free guidance, the mean of `sampling.samples` draws made
+    /// as one batch; the same seed gives the same flow.
     #[allow(clippy::too_many_arguments)]
-    pub fn generate(&self, autoencoder: &Autoencoder, cond: &Condition, t: usize, h: usize, w: usize, latent_scale: f32, steps: usize, guidance: f32, seed: u64, device: &Device) -> Flow {
+    pub fn generate(&self, autoencoder: &Autoencoder, cond: &Condition, [t, h, w]: [usize; 3], space: &LatentSpace, sampling: &Sampling, seed: u64, device: &Device) -> Flow {
         let scheduler = Scheduler::stable_diffusion();
         let zc = autoencoder.latent_channels;
         let levels = autoencoder.encoder.downs.len();
         let (lh, lw) = (h >> levels, w >> levels);
+        let k = sampling.samples.max(1);
         device.seed(seed);
-        let mut x = Tensor::<5>::random([1, t, zc, lh, lw], Distribution::Normal(0.0, 1.0), device);
-        let ctx = self.context(&[cond], w, device);
-        let null = ctx.zeros_like();
-        let both = Tensor::cat(vec![null, ctx], 0);
-        let ts = scheduler.ddim_timesteps(steps);
+        let mut x = Tensor::<5>::random([k, t, zc, lh, lw], Distribution::Normal(0.0, 1.0), device);
+        let ctx = self.context_without(&[cond], w, sampling.drop, device);
+        let [_, m, d] = ctx.dims();
+        let ctx = ctx.expand([k, m, d]);
+        let both = Tensor::cat(vec![ctx.zeros_like(), ctx], 0);
+        let ts = scheduler.ddim_timesteps(sampling.steps);
         for (i, &step) in ts.iter().enumerate() {
-            let eps = self.unet.forward(Tensor::cat(vec![x.clone(), x.clone()], 0), &[step, step], both.clone(), true);
-            let uncond = eps.clone().narrow(0, 0, 1);
-            let condi = eps.narrow(0, 1, 1);
-            x = scheduler.ddim_step(x, guide(uncond, condi, guidance), step, ts.get(i + 1).copied());
+            let out = self.unet.forward(Tensor::cat(vec![x.clone(), x.clone()], 0), &vec![step; 2 * k], both.clone(), true);
+            let uncond = sampling.prediction.to_epsilon(&scheduler, x.clone(), out.clone().narrow(0, 0, k), step);
+            let condi = sampling.prediction.to_epsilon(&scheduler, x.clone(), out.narrow(0, k, k), step);
+            x = scheduler.ddim_step(x, guide(uncond, condi, sampling.guidance), step, ts.get(i + 1).copied());
         }
-        let frames = autoencoder.decode(x.reshape([t, zc, lh, lw]).div_scalar(latent_scale));
+        let mut z = x.div_scalar(space.scale);
+        if let Some(mean) = &space.mean {
+            z = z + Tensor::<4>::from_data(TensorData::new(mean.clone(), [t, zc, lh, lw]), device).unsqueeze_dim(0);
+        }
+        let frames = autoencoder.decode(z.reshape([k * t, zc, lh, lw]));
         let values: Vec<f32> = frames.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 frames");
-        denormalise_flow(&values, &cond.keypoints, t, h, w, cond.size)
+        let per = t * 3 * h * w;
+        let mean: Vec<f32> = (0..per).map(|j| (0..k).map(|s| values[s * per + j]).sum::<f32>() / k as f32).collect();
+        denormalise_flow(&mean, &cond.keypoints, t, h, w, cond.size)
     }
 }
 

@@ -1,8 +1,26 @@
-//! The noise schedule of DDPM with epsilon prediction (1000 steps,
-//! Stable Diffusion's scaled-linear betas 0.00085..0.012), noising for
-//! training, and deterministic DDIM sampling with classifier-free guidance.
+//! The noise schedule of DDPM (1000 steps, Stable Diffusion's
+//! scaled-linear betas 0.00085..0.012), noising for training, what the
+//! network predicts (epsilon, the paper's; or the clean sample, or v), and
+//! deterministic DDIM sampling with classifier-free guidance.
 
 use burn::tensor::Tensor;
+use serde::{Deserialize, Serialize};
+
+/// What the denoiser's output stands for. Every kind is turned into the
+/// noise estimate before guidance and the DDIM step, so sampling is the same
+/// code for all three.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Prediction {
+    /// The noise (DDPM's and Stable Diffusion 1.x's, the paper's).
+    #[default]
+    Epsilon,
+    /// The clean latent x_0: an undertrained network falls back toward the
+    /// conditional mean instead of leaving noise behind.
+    Sample,
+    /// v = sqrt(abar) eps - sqrt(1 - abar) x_0 (Salimans and Ho 2022; Stable Diffusion 2).
+    V,
+}
 
 #[derive(Clone, Debug)]
 pub struct Scheduler {
@@ -56,6 +74,44 @@ impl Scheduler {
     }
 }
 
+impl Prediction {
+    /// The training target for noise `noise` added to `x0` at per-item steps `t`.
+    pub fn target<const D: usize>(self, scheduler: &Scheduler, x0: Tensor<D>, noise: Tensor<D>, t: &[usize]) -> Tensor<D> {
+        match self {
+            Prediction::Epsilon => noise,
+            Prediction::Sample => x0,
+            Prediction::V => {
+                let (a, s): (Vec<f32>, Vec<f32>) = t.iter().map(|&t| (scheduler.alphas_cumprod[t].sqrt() as f32, (1.0 - scheduler.alphas_cumprod[t]).sqrt() as f32)).unzip();
+                noise.clone() * per_item(&a, &noise) - x0 * per_item(&s, &noise)
+            }
+        }
+    }
+
+    /// The noise estimate from the network's output at one step `t` for every item.
+    pub fn to_epsilon<const D: usize>(self, scheduler: &Scheduler, x_t: Tensor<D>, output: Tensor<D>, t: usize) -> Tensor<D> {
+        let abar = scheduler.alphas_cumprod[t];
+        let (a, s) = (abar.sqrt() as f32, (1.0 - abar).sqrt() as f32);
+        match self {
+            Prediction::Epsilon => output,
+            Prediction::Sample => (x_t - output.mul_scalar(a)).div_scalar(s),
+            Prediction::V => x_t.mul_scalar(s) + output.mul_scalar(a),
+        }
+    }
+
+    /// The per-item loss weight of min-SNR-gamma (Hang et al. 2023) for this
+    /// target: min(SNR, gamma) over the weight the plain MSE on this target
+    /// already gives in x_0 terms (SNR for epsilon, 1 for x_0, SNR + 1 for v).
+    pub fn min_snr_weight(self, abar: f64, gamma: f64) -> f64 {
+        let snr = abar / (1.0 - abar).max(1e-12);
+        let implied = match self {
+            Prediction::Epsilon => snr,
+            Prediction::Sample => 1.0,
+            Prediction::V => snr + 1.0,
+        };
+        snr.min(gamma) / implied.max(1e-12)
+    }
+}
+
 /// Classifier-free guidance: eps_uncond + scale * (eps_cond - eps_uncond).
 pub fn guide<const D: usize>(eps_uncond: Tensor<D>, eps_cond: Tensor<D>, scale: f32) -> Tensor<D> {
     eps_uncond.clone() + (eps_cond - eps_uncond).mul_scalar(scale)
@@ -100,8 +156,16 @@ mod tests {
         for (i, &t) in ts.iter().enumerate() {
             x = s.ddim_step(x, eps.clone(), t, ts.get(i + 1).copied());
         }
-        let err: f32 = (x - x0).abs().max().into_scalar();
+        let err: f32 = (x - x0.clone()).abs().max().into_scalar();
         assert!(err < 1e-3, "DDIM with the true noise ends {err} from x_0");
+        for p in [Prediction::Epsilon, Prediction::Sample, Prediction::V] {
+            // A network that outputs its own target exactly gives back the true noise.
+            let t = 400;
+            let x_t = s.add_noise(x0.clone(), eps.clone(), &[t, t]);
+            let out = p.target(&s, x0.clone(), eps.clone(), &[t, t]);
+            let err: f32 = (p.to_epsilon(&s, x_t, out, t) - eps.clone()).abs().max().into_scalar();
+            assert!(err < 1e-4, "{p:?}: {err}");
+        }
         assert_eq!(
             guide(Tensor::<1>::from_data(TensorData::from([1.0f32]), &device), Tensor::<1>::from_data(TensorData::from([3.0f32]), &device), 2.0)
                 .into_scalar::<f32>(),

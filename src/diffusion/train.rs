@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use super::{training_frames, Autoencoder, Condition, Denoiser, FlowModelConfig, Scheduler};
+use super::{training_frames, Autoencoder, Condition, Denoiser, FlowModelConfig, LatentSpace, Prediction, Scheduler};
 use crate::data::{Dataset, FlowSample};
 use crate::io::Report;
 use crate::nn::{load_module as load, load_optimizer, save_module as save, save_optimizer, with_stable_ids};
@@ -115,7 +115,7 @@ pub struct TrainFlowConfig {
 impl TrainFlowConfig {
     /// Checks the values serde cannot (the `flow` section of a config).
     pub fn validate(&self) -> Result<()> {
-        self.model.conditioning.validate()?;
+        self.model.validate()?;
         for (name, st) in [("vae", &self.vae), ("decoder", &self.decoder), ("spatial", &self.spatial), ("motion", &self.motion), ("joint", &self.joint)] {
             if st.batch == 0 {
                 bail!("flow.{name}.batch: expected at least 1, got 0");
@@ -159,6 +159,10 @@ pub struct RunState {
     pub current: Option<(Stage, usize)>,
     /// Latents are multiplied by this to have unit variance (set when the denoiser stages start).
     pub latent_scale: Option<f32>,
+    /// The training latents' mean per frame, channel and position
+    /// ([T, c, h, w], unscaled), when `flow.model.centre_latents` is on.
+    #[serde(default)]
+    pub latent_mean: Option<Vec<f32>>,
     pub image_size: usize,
     pub t: usize,
     pub h: usize,
@@ -207,6 +211,15 @@ impl Run {
         let mut ae = self.config.model.init_autoencoder(device);
         load(&mut ae, &self.dir.join("autoencoder.safetensors"))?;
         Ok(ae)
+    }
+
+    /// How the run's denoiser latents map onto its autoencoder's.
+    pub fn latent_space(&self) -> Result<LatentSpace> {
+        let scale = self.state.latent_scale.with_context(|| format!("{}: the flow model has no trained denoiser yet", self.dir.display()))?;
+        if self.config.model.centre_latents && self.state.latent_mean.is_none() {
+            bail!("{}: the config centres its latents but state.json holds no latent_mean", self.dir.display());
+        }
+        Ok(LatentSpace { scale, mean: self.state.latent_mean.clone().filter(|_| self.config.model.centre_latents) })
     }
 
     pub fn load_denoiser(&self, device: &Device) -> Result<Denoiser> {
@@ -258,25 +271,20 @@ impl Data {
     }
 }
 
-/// The epsilon-prediction loss: the mean squared error, each item weighted
-/// by min(SNR_t, gamma) / SNR_t when `gamma` is set (Hang et al. 2023),
-/// which stops the nearly noise-free steps from dominating the gradient.
-fn noise_loss<const D: usize>(pred: Tensor<D>, noise: Tensor<D>, ts: &[usize], scheduler: &Scheduler, gamma: Option<f64>, device: &Device) -> Tensor<1> {
+/// The denoiser's loss: the mean squared error against its target (the
+/// noise, x_0 or v), each item weighted by min-SNR-gamma when `gamma` is set
+/// (Hang et al. 2023), which stops the nearly noise-free steps from
+/// dominating the gradient.
+fn denoiser_loss<const D: usize>(pred: Tensor<D>, target: Tensor<D>, ts: &[usize], scheduler: &Scheduler, prediction: Prediction, gamma: Option<f64>, device: &Device) -> Tensor<1> {
     let b = ts.len();
-    let per_item: Tensor<1> = (pred - noise).powi_scalar(2).reshape([b as i32, -1]).mean_dim(1).reshape([b]);
+    let per_item: Tensor<1> = (pred - target).powi_scalar(2).reshape([b as i32, -1]).mean_dim(1).reshape([b]);
     match gamma {
         None => per_item.mean(),
         Some(gamma) => {
-            let w: Vec<f32> = ts.iter().map(|&t| min_snr_weight(scheduler.alphas_cumprod[t], gamma) as f32).collect();
+            let w: Vec<f32> = ts.iter().map(|&t| prediction.min_snr_weight(scheduler.alphas_cumprod[t], gamma) as f32).collect();
             (per_item * Tensor::<1>::from_data(TensorData::new(w, [b]), device)).mean()
         }
     }
-}
-
-/// min(SNR, gamma) / SNR of a noise level with cumulative alpha `abar`.
-fn min_snr_weight(abar: f64, gamma: f64) -> f64 {
-    let snr = abar / (1.0 - abar).max(1e-12);
-    snr.min(gamma) / snr.max(1e-12)
 }
 
 /// Every frame's latent (the autoencoder's posterior mean), unscaled.
@@ -301,19 +309,43 @@ impl LatentCache {
         Self { episodes, dims }
     }
 
-    /// [B, K, c, h, w] latents of (episode, frames) picks, times `scale`.
-    fn batch(&self, picks: &[(usize, Vec<usize>)], scale: f32, device: &Device) -> Tensor<5> {
+    /// [B, K, c, h, w] latents of (episode, frames) picks, less the space's
+    /// mean of their frame, times its scale.
+    fn batch(&self, picks: &[(usize, Vec<usize>)], space: &LatentSpace, device: &Device) -> Tensor<5> {
         let [c, h, w] = self.dims;
         let n = c * h * w;
-        let v: Vec<f32> = picks.iter().flat_map(|(e, ks)| ks.iter().flat_map(move |&k| self.episodes[*e][k * n..(k + 1) * n].iter().map(move |x| x * scale))).collect();
+        let v: Vec<f32> = picks
+            .iter()
+            .flat_map(|(e, ks)| {
+                ks.iter().flat_map(move |&k| {
+                    let mean = space.mean.as_ref().map(|m| &m[k * n..(k + 1) * n]);
+                    self.episodes[*e][k * n..(k + 1) * n].iter().enumerate().map(move |(j, x)| (x - mean.map_or(0.0, |m| m[j])) * space.scale)
+                })
+            })
+            .collect();
         Tensor::from_data(TensorData::new(v, [picks.len(), picks[0].1.len(), c, h, w]), device)
     }
 
-    /// 1 / std of the latents of the first `episodes` episodes.
-    fn unit_variance_scale(&self, episodes: usize) -> f32 {
+    /// The mean latent of every frame over the episodes ([T, c, h, w]).
+    fn mean(&self) -> Vec<f32> {
+        let len = self.episodes[0].len();
+        let mut acc = vec![0f64; len];
+        for e in &self.episodes {
+            for (a, &x) in acc.iter_mut().zip(e) {
+                *a += x as f64;
+            }
+        }
+        acc.iter().map(|a| (a / self.episodes.len() as f64) as f32).collect()
+    }
+
+    /// 1 / std of the latents (less `mean`, when given) of the first `episodes` episodes.
+    fn unit_variance_scale(&self, episodes: usize, mean: Option<&[f32]>) -> f32 {
         let (mut n, mut sum, mut squares) = (0usize, 0f64, 0f64);
-        for &x in self.episodes.iter().take(episodes).flatten() {
-            (n, sum, squares) = (n + 1, sum + x as f64, squares + (x as f64).powi(2));
+        for e in self.episodes.iter().take(episodes) {
+            for (j, &x) in e.iter().enumerate() {
+                let x = x as f64 - mean.map_or(0.0, |m| m[j] as f64);
+                (n, sum, squares) = (n + 1, sum + x, squares + x * x);
+            }
         }
         let mean = sum / n.max(1) as f64;
         let var = squares / n.max(1) as f64 - mean * mean;
@@ -592,7 +624,13 @@ impl StageRun<'_> {
         // so every frame's latent is computed once, not at every step.
         let latents = LatentCache::encode(&ae, self.data, self.device);
         let val_latents = LatentCache::encode(&ae, self.val, self.device);
-        let scale = *state.latent_scale.get_or_insert_with(|| latents.unit_variance_scale(16));
+        if self.cfg.model.centre_latents && state.latent_mean.is_none() {
+            state.latent_mean = Some(latents.mean());
+        }
+        let mean = state.latent_mean.clone().filter(|_| self.cfg.model.centre_latents);
+        let scale = *state.latent_scale.get_or_insert_with(|| latents.unit_variance_scale(16, mean.as_deref()));
+        let space = LatentSpace { scale, mean };
+        let prediction = self.cfg.model.prediction;
         let path = self.dir.join("denoiser.safetensors");
         let mut model = with_stable_ids(self.cfg.model.init_denoiser(state.image_size, &ad), "denoiser");
         if start > 0 || matches!(self.s, Stage::Motion) {
@@ -611,48 +649,49 @@ impl StageRun<'_> {
             let mut rng = self.rng(step);
             let eps: Vec<usize> = (0..sc.batch).map(|_| rng.random_range(0..self.data.samples.len())).collect();
             let picks: Vec<(usize, Vec<usize>)> = eps.iter().map(|&e| (e, if motion { (0..self.data.t).collect() } else { vec![rng.random_range(0..self.data.t)] })).collect();
-            let z = latents.batch(&picks, scale, &ad);
+            let z = latents.batch(&picks, &space, &ad);
             let ts: Vec<usize> = (0..sc.batch).map(|_| rng.random_range(0..scheduler.steps())).collect();
             let keep: Vec<f32> = (0..sc.batch).map(|_| if rng.random::<f64>() < self.cfg.cond_drop { 0.0 } else { 1.0 }).collect();
             ad.seed(self.seed.wrapping_add(step as u64));
             let noise = Tensor::<5>::random(z.dims(), Distribution::Normal(0.0, 1.0), &ad);
-            let x_t = scheduler.add_noise(z, noise.clone(), &ts);
+            let x_t = scheduler.add_noise(z.clone(), noise.clone(), &ts);
+            let target = prediction.target(&scheduler, z, noise, &ts);
             let conds: Vec<Condition> = eps.iter().map(|&e| self.data.condition(e)).collect();
             let refs: Vec<&Condition> = conds.iter().collect();
             let ctx = model.context(&refs, self.data.w, &ad);
-            let [b, m, d] = ctx.dims();
+            let b = ctx.dims()[0];
             let ctx = ctx * Tensor::<1>::from_data(TensorData::new(keep, [b]), &ad).reshape([b, 1, 1]);
-            let _ = (m, d);
             let pred = model.unet.forward(x_t, &ts, ctx, motion);
-            let loss = noise_loss(pred, noise, &ts, &scheduler, self.cfg.min_snr_gamma, &ad);
+            let loss = denoiser_loss(pred, target, &ts, &scheduler, prediction, self.cfg.min_snr_gamma, &ad);
             let value = scalar(loss.clone());
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = opt.step(sc.lr_at(step), model, grads);
             let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
-            self.after_step(&step, &bar, || self.validate_denoiser(&val_latents, &model.valid(), scale, motion), || model.valid(), &opt, &path, state, rows)?;
+            self.after_step(&step, &bar, || self.validate_denoiser(&val_latents, &model.valid(), &space, motion), || model.valid(), &opt, &path, state, rows)?;
         }
         bar.finish_and_clear();
         Ok(())
     }
 
-    /// Noise-prediction loss on held-out episodes at fixed timesteps and noise.
-    fn validate_denoiser(&self, latents: &LatentCache, model: &Denoiser, scale: f32, motion: bool) -> Option<f64> {
+    /// The denoiser's loss on held-out episodes at fixed timesteps and noise.
+    fn validate_denoiser(&self, latents: &LatentCache, model: &Denoiser, space: &LatentSpace, motion: bool) -> Option<f64> {
         if self.val.samples.is_empty() {
             return None;
         }
         let scheduler = Scheduler::stable_diffusion();
         let n = self.val.samples.len().min(4);
         let picks: Vec<(usize, Vec<usize>)> = (0..n).map(|e| (e, if motion { (0..self.val.t).collect() } else { vec![self.val.t / 2] })).collect();
-        let z = latents.batch(&picks, scale, self.device);
+        let z = latents.batch(&picks, space, self.device);
         self.device.seed(12345);
         let noise = Tensor::<5>::random(z.dims(), Distribution::Normal(0.0, 1.0), self.device);
         let ts: Vec<usize> = (0..n).map(|i| (i * 997 + 250) % scheduler.steps()).collect();
-        let x_t = scheduler.add_noise(z, noise.clone(), &ts);
+        let x_t = scheduler.add_noise(z.clone(), noise.clone(), &ts);
+        let target = self.cfg.model.prediction.target(&scheduler, z, noise, &ts);
         let conds: Vec<Condition> = (0..n).map(|e| self.val.condition(e)).collect();
         let refs: Vec<&Condition> = conds.iter().collect();
         let ctx = model.context(&refs, self.val.w, self.device);
-        Some(scalar((model.unet.forward(x_t, &ts, ctx, motion) - noise).powi_scalar(2).mean()))
+        Some(scalar((model.unet.forward(x_t, &ts, ctx, motion) - target).powi_scalar(2).mean()))
     }
 }
 
@@ -665,10 +704,14 @@ mod tests {
     fn min_snr_weights_cap_only_the_low_noise_steps() {
         let gamma = 5.0;
         // SNR = abar / (1 - abar): 1 at abar 0.5 (kept), 9 at abar 0.9 (weighted 5 / 9).
-        assert!((min_snr_weight(0.5, gamma) - 1.0).abs() < 1e-12);
-        assert!((min_snr_weight(0.9, gamma) - 5.0 / 9.0).abs() < 1e-12);
+        let eps = Prediction::Epsilon;
+        assert!((eps.min_snr_weight(0.5, gamma) - 1.0).abs() < 1e-12);
+        assert!((eps.min_snr_weight(0.9, gamma) - 5.0 / 9.0).abs() < 1e-12);
+        // The same weighting in x_0 terms whatever the target: min(SNR, gamma).
+        assert!((Prediction::Sample.min_snr_weight(0.9, gamma) - 5.0).abs() < 1e-12);
+        assert!((Prediction::V.min_snr_weight(0.9, gamma) - 0.5).abs() < 1e-12);
         let s = Scheduler::stable_diffusion();
-        let w: Vec<f64> = s.alphas_cumprod.iter().map(|&a| min_snr_weight(a, gamma)).collect();
+        let w: Vec<f64> = s.alphas_cumprod.iter().map(|&a| eps.min_snr_weight(a, gamma)).collect();
         assert!(w[0] < 0.01, "the least noisy step is nearly dropped: {}", w[0]);
         assert_eq!(w[999], 1.0, "the noisiest step keeps its full weight");
         assert!(w.windows(2).all(|p| p[1] >= p[0]), "the weight grows with the noise");
@@ -682,10 +725,11 @@ mod tests {
         let pred = Tensor::<3>::from_data(TensorData::new(vec![1f32, 1.0, 1.0, 2.0, 2.0, 2.0], [2, 1, 3]), &device);
         let noise = Tensor::<3>::zeros([2, 1, 3], &device);
         let ts = [10, 900];
-        let plain: f32 = noise_loss(pred.clone(), noise.clone(), &ts, &s, None, &device).into_scalar();
+        let eps = Prediction::Epsilon;
+        let plain: f32 = denoiser_loss(pred.clone(), noise.clone(), &ts, &s, eps, None, &device).into_scalar();
         assert!((plain - 2.5).abs() < 1e-6, "{plain}");
-        let weighted: f32 = noise_loss(pred, noise, &ts, &s, Some(5.0), &device).into_scalar();
-        let want = (min_snr_weight(s.alphas_cumprod[10], 5.0) * 1.0 + min_snr_weight(s.alphas_cumprod[900], 5.0) * 4.0) / 2.0;
+        let weighted: f32 = denoiser_loss(pred, noise, &ts, &s, eps, Some(5.0), &device).into_scalar();
+        let want = (eps.min_snr_weight(s.alphas_cumprod[10], 5.0) * 1.0 + eps.min_snr_weight(s.alphas_cumprod[900], 5.0) * 4.0) / 2.0;
         assert!((weighted as f64 - want).abs() < 1e-5, "{weighted} vs {want}");
         assert!(weighted < plain, "the low-noise item counts less");
     }
@@ -699,15 +743,24 @@ mod tests {
         let data = Data { samples: Vec::new(), frames, t, h, w };
         let cache = LatentCache::encode(&ae, &data, &device);
         let picks = vec![(1, vec![2, 0]), (0, vec![1, 1])];
-        let got = cache.batch(&picks, 0.5, &device);
+        let got = cache.batch(&picks, &LatentSpace { scale: 0.5, mean: None }, &device);
         assert_eq!(got.dims(), [2, 2, 4, 2, 2]);
         let flat: Vec<(usize, usize)> = picks.iter().flat_map(|(e, ks)| ks.iter().map(move |&k| (*e, k))).collect();
         let want = ae.encode(data.frames_tensor(&flat, &device)).mul_scalar(0.5).reshape([2, 2, 4, 2, 2]);
         let diff: f32 = (got - want).abs().max().into_scalar();
         assert!(diff < 1e-5, "cache and encoder differ by {diff}");
-        let scale = cache.unit_variance_scale(2);
-        let unit = cache.batch(&[(0, vec![0, 1, 2]), (1, vec![0, 1, 2])], scale, &device);
+        let all = [(0, vec![0, 1, 2]), (1, vec![0, 1, 2])];
+        let scale = cache.unit_variance_scale(2, None);
+        let unit = cache.batch(&all, &LatentSpace { scale, mean: None }, &device);
         let (m, v): (f32, f32) = (unit.clone().mean().into_scalar(), unit.powi_scalar(2).mean().into_scalar());
         assert!((v - m * m - 1.0).abs() < 1e-3, "unit variance after scaling: {}", v - m * m);
+        // Centred: every frame's mean over the episodes is zero, and the variance still one.
+        let mean = cache.mean();
+        let scale = cache.unit_variance_scale(2, Some(&mean));
+        let centred = cache.batch(&all, &LatentSpace { scale, mean: Some(mean) }, &device);
+        let per_frame: f32 = centred.clone().mean_dim(0).abs().max().into_scalar();
+        assert!(per_frame < 1e-5, "a frame's mean over the episodes is {per_frame}");
+        let v: f32 = centred.powi_scalar(2).mean().into_scalar();
+        assert!((v - 1.0).abs() < 1e-3, "unit variance after centring: {v}");
     }
 }

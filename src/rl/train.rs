@@ -133,7 +133,7 @@ pub fn make_env(cfg: &RlConfig, kind: ComputeDevice, seed: u64) -> Result<FlowEn
         Some(dir) => {
             let mut g = FlowGenerator::open(dir, device(kind, seed)?).with_context(|| format!("rl.flow_checkpoint {}", dir.display()))?;
             if cfg.ddim_steps > 0 {
-                g.ddim_steps = cfg.ddim_steps;
+                g.sampling.steps = cfg.ddim_steps;
             }
             Some(Rc::new(g))
         }
