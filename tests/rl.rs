@@ -596,6 +596,11 @@ fn observation_statistics_come_from_the_seed_frames_and_travel_with_the_policy()
     let mean0: f64 = (0..seed_rows).map(|r| obs[r * dim] as f64).sum::<f64>() / seed_rows as f64;
     assert!((mean0 - norm.mean[0] as f64).abs() < 1e-4, "dimension 0: mean {mean0} over the seed episodes, saved {}", norm.mean[0]);
     assert!(norm.std.iter().all(|&s| s.is_finite() && s > 0.0), "{:?}", norm.std);
+    if let Ok(text) = std::fs::read_to_string(run.join("best/best.json")) {
+        // The record says whether the normaliser was frozen, and then the networks carry it.
+        let best: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(best["normalised"].as_bool(), Some(run.join("best/obs_norm.json").exists()), "{text}");
+    }
     if run.join("best/best.json").exists() && run.join("best/obs_norm.json").exists() {
         assert_eq!(read(&run.join("best/obs_norm.json")), norm, "the best networks carry the same statistics");
     }

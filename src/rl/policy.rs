@@ -37,7 +37,8 @@ pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) 
     let chosen = chosen_policy(dir, &cfg.rl)?;
     agent.load(&chosen.dir)?;
     // Networks trained past the seed frames learned on normalised observations.
-    if cfg.rl.obs_norm == ObsNormKind::SeedFrames && env.obs_spec().1.is_none() && agent.obs_norm().is_none() {
+    // (Networks kept before the normaliser froze were never updated: they need none.)
+    if cfg.rl.obs_norm == ObsNormKind::SeedFrames && env.obs_spec().1.is_none() && agent.obs_norm().is_none() && chosen.best.as_ref().is_none_or(|b| b.normalised) {
         let frame = match &chosen.best {
             Some(b) => b.frame,
             None => std::fs::read_to_string(dir.join("state.json")).ok().and_then(|t| serde_json::from_str::<RlState>(&t).ok()).map(|s| s.frames).unwrap_or(0),

@@ -60,6 +60,16 @@ pub struct BestPolicy {
     pub frame: usize,
     pub success_rate: f64,
     pub mean_return: f64,
+    /// Whether the observation normaliser was frozen when these networks
+    /// were kept. It freezes before the first update, so networks kept
+    /// earlier are untrained and act on raw observations (records from before
+    /// this field: assumed frozen, so a missing `obs_norm.json` is refused).
+    #[serde(default = "frozen")]
+    pub normalised: bool,
+}
+
+fn frozen() -> bool {
+    true
 }
 
 impl BestPolicy {
@@ -371,7 +381,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
             times.evaluations += 1;
             evals.push(EvalRow { frame: state.frames, success_rate: rate, mean_return: ret });
             if best.as_ref().is_none_or(|b| b.beaten_by(rate, ret)) {
-                best = Some(BestPolicy { frame: state.frames, success_rate: rate, mean_return: ret });
+                best = Some(BestPolicy { frame: state.frames, success_rate: rate, mean_return: ret, normalised: agent.obs_norm().is_some() });
                 new_best = true;
             }
             next_eval = (state.frames / cfg.eval_every + 1) * cfg.eval_every;
