@@ -51,8 +51,11 @@ flow:
     ddim_steps: 25
     guidance: 3.0
     fill_static: true        # static points take the nearest moving point's motion in training (a smooth field for the autoencoder)
-    prediction: epsilon      # epsilon (the paper's) | sample (x_0) | v: what the UNet predicts
-    centre_latents: false    # diffuse latents less the training mean latent (a zero prediction is the mean flow)
+    # Two departures from the paper's diffusion (epsilon, uncentred): on this config's
+    # 25 held-out episodes they take the ADE from 9.83 to 5.65 px in the same time
+    # (docs/results/flow-model.md). The paper's: prediction: epsilon, centre_latents: false.
+    prediction: sample       # epsilon (the paper's) | sample (x_0) | v: what the UNet predicts
+    centre_latents: true     # diffuse latents less the training mean latent (a zero prediction is the mean flow)
     samples: 1               # draws averaged per generated flow (the paper: 1)
   vae: {steps: 600, lr: 2.0e-3, batch: 32}
   decoder: {steps: 200, lr: 5.0e-4, batch: 32}
