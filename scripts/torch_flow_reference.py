@@ -181,7 +181,7 @@ class Attention(nn.Module):
 
 
 class Autoencoder(nn.Module):
-    def __init__(self, channels, levels, latent_channels, **_):
+    def __init__(self, channels, levels, latent_channels, upsample="transposed", **_):
         super().__init__()
 
         def c(level):
@@ -199,7 +199,11 @@ class Autoencoder(nn.Module):
         # Decoder
         self.dec_conv_in = conv3x3(latent_channels, top)
         self.dec_mid = ResBlock(top, top)
-        self.dec_ups = nn.ModuleList([up4x4(c(i + 1), c(i + 1)) for i in reversed(range(levels))])
+        # AutoencoderConfig.upsample: a 4x4 transposed convolution, or nearest doubling then a 3x3 convolution.
+        if upsample == "nearest":
+            self.dec_ups = nn.ModuleList([nn.Sequential(nn.Upsample(scale_factor=2, mode="nearest"), conv3x3(c(i + 1), c(i + 1))) for i in reversed(range(levels))])
+        else:
+            self.dec_ups = nn.ModuleList([up4x4(c(i + 1), c(i + 1)) for i in reversed(range(levels))])
         self.dec_blocks = nn.ModuleList([ResBlock(c(i + 1), c(i)) for i in reversed(range(levels))])
         self.dec_norm_out = group_norm(c(0))
         self.dec_conv_out = conv3x3(c(0), 3)
@@ -568,11 +572,13 @@ def main():
     ap.add_argument("--warmup", type=int, default=0, help="untimed steps (and generated flows) first; genflow times from the first (0)")
     ap.add_argument("--stages", nargs="+", default=["vae", "spatial", "motion", "joint", "generate"], choices=["vae", "spatial", "motion", "joint", "generate"])
     ap.add_argument("--sdpa", action="store_true", help="F.scaled_dot_product_attention instead of the explicit softmax(q k^T) v")
+    ap.add_argument("--upsample", choices=["transposed", "nearest"], default="transposed", help="the decoder's upsampling (genflow: flow.model.autoencoder.upsample)")
     ap.add_argument("--count", action="store_true", help="print the parameter counts and exit")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     global USE_SDPA
     USE_SDPA = args.sdpa
+    AE["upsample"] = args.upsample
     print_counts()
     if args.count:
         return

@@ -620,7 +620,10 @@ fn run(cli: Cli) -> Result<()> {
                     let r = resolve(&cfg, &env);
                     commands::bench::sim(&r.task, r.robot, seconds, cfg.collect.render, common.json).map(|_| ())
                 }
-                BenchCommand::Flow { steps, paper } => commands::bench::flow(steps, paper, common.json).map(|_| ()),
+                BenchCommand::Flow { steps, paper } => {
+                    let label = if common.config.is_some() || !common.sets.is_empty() { "config" } else { "quickstart" };
+                    commands::bench::flow(&cfg, label, steps, paper, common.json).map(|_| ())
+                }
                 BenchCommand::Rl { seconds, flow_checkpoint } => {
                     let mut r = cfg.rl.clone();
                     if flow_checkpoint.is_some() {

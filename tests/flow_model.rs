@@ -6,13 +6,13 @@ use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Distribution, Tensor};
-use genflow::diffusion::{AutoencoderConfig, Condition, ConditionPart, ConditioningConfig, Denoiser, FlowModelConfig, LatentSpace, Prediction, Reconstruction, Sampling, Scheduler, UNetConfig};
+use genflow::diffusion::{AutoencoderConfig, Condition, ConditionPart, ConditioningConfig, Denoiser, FlowModelConfig, LatentSpace, Prediction, Reconstruction, Sampling, Scheduler, UNetConfig, Upsample};
 use genflow::nn::{device, ComputeDevice};
 use std::collections::BTreeMap;
 
 fn tiny() -> FlowModelConfig {
     FlowModelConfig {
-        autoencoder: AutoencoderConfig { channels: 4, levels: 2, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L2 },
+        autoencoder: AutoencoderConfig { channels: 4, levels: 2, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L2, upsample: Upsample::Nearest },
         unet: UNetConfig { channels: 16, multipliers: vec![1, 2], heads: 2, motion_heads: 2, lora_rank: 2, lora_alpha: 2.0 },
         conditioning: ConditioningConfig { dim: 16, vocab: 64, max_words: 6, patch: 8, keypoint_stride: 2, image_stem: 1 },
         ddim_steps: 3,

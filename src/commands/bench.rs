@@ -143,13 +143,14 @@ pub struct FlowBench {
 }
 
 /// `genflow bench flow`: training steps/s of each stage and seconds per
-/// generated flow, at the quickstart and (with `paper`) the paper sizes,
-/// on synthetic batches of the right shapes.
-pub fn flow(steps: usize, paper: bool, json: bool) -> Result<FlowBench> {
+/// generated flow, at the given config's sizes (the quickstart's unless
+/// `--config`/`--set` say otherwise) and, with `paper`, the paper's, on
+/// synthetic batches of the right shapes.
+pub fn flow(cfg: &crate::config::Config, label: &'static str, steps: usize, paper: bool, json: bool) -> Result<FlowBench> {
     use burn::module::Module;
     use burn::optim::{AdamWConfig, GradientsParams};
     use burn::tensor::{Distribution, Tensor};
-    let mut configs = vec![("quickstart", crate::config::Config::quickstart())];
+    let mut configs = vec![(label, cfg.clone())];
     if paper {
         configs.push(("paper", crate::config::Config::paper()));
     }

@@ -26,6 +26,22 @@ pub struct AutoencoderConfig {
     /// `l2` (mean squared error, the default of older configs).
     #[serde(default)]
     pub reconstruction: Reconstruction,
+    /// How the decoder doubles its resolution.
+    #[serde(default)]
+    pub upsample: Upsample,
+}
+
+/// The decoder's upsampling.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Upsample {
+    /// A stride-2 4 x 4 transposed convolution (the default of earlier configs).
+    #[default]
+    Transposed,
+    /// Nearest-neighbour doubling, then a 3 x 3 convolution, as Stable
+    /// Diffusion's decoder does: a plain convolution instead of a
+    /// transposed one, and no checkerboard pattern from uneven overlaps.
+    Nearest,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -50,7 +66,10 @@ pub struct Encoder {
 pub struct Decoder {
     pub conv_in: Conv2d,
     pub mid: ResBlock,
+    /// One per level with `Upsample::Transposed`, else empty.
     pub ups: Vec<ConvTranspose2d>,
+    /// One per level with `Upsample::Nearest`, else empty.
+    pub up_convs: Vec<Conv2d>,
     pub blocks: Vec<ResBlock>,
     pub norm_out: GroupNorm,
     pub conv_out: Conv2d,
@@ -91,8 +110,10 @@ impl AutoencoderConfig {
             mid: ResBlock::new(top, top, 0, device),
             ups: (0..self.levels)
                 .rev()
+                .filter(|_| self.upsample == Upsample::Transposed)
                 .map(|l| ConvTranspose2dConfig::new([c(l + 1), c(l + 1)], [4, 4]).with_stride([2, 2]).with_padding([1, 1]).init(device))
                 .collect(),
+            up_convs: (0..self.levels).rev().filter(|_| self.upsample == Upsample::Nearest).map(|l| conv3x3(c(l + 1), c(l + 1), 1, device)).collect(),
             blocks: (0..self.levels).rev().map(|l| ResBlock::new(c(l + 1), c(l), 0, device)).collect(),
             norm_out: group_norm(c(0), device),
             conv_out: conv3x3(c(0), 3, 1, device),
@@ -119,11 +140,22 @@ impl Encoder {
 impl Decoder {
     pub fn forward(&self, z: Tensor<4>) -> Tensor<4> {
         let mut h = self.mid.forward(self.conv_in.forward(z), None);
-        for (up, block) in self.ups.iter().zip(&self.blocks) {
-            h = block.forward(up.forward(h), None);
+        for (i, block) in self.blocks.iter().enumerate() {
+            let up = match (self.ups.get(i), self.up_convs.get(i)) {
+                (Some(t), _) => t.forward(h),
+                (None, Some(conv)) => conv.forward(nearest_doubled(h)),
+                (None, None) => unreachable!("one upsampling per level"),
+            };
+            h = block.forward(up, None);
         }
         self.conv_out.forward(silu(self.norm_out.forward(h)))
     }
+}
+
+/// [B, C, H, W] -> [B, C, 2H, 2W], each value repeated over a 2 x 2 block.
+fn nearest_doubled(x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    x.reshape([b, c, h, 1, w, 1]).expand([b, c, h, 2, w, 2]).reshape([b, c, 2 * h, 2 * w])
 }
 
 impl Autoencoder {
@@ -164,17 +196,27 @@ mod tests {
     use burn::optim::{AdamWConfig, GradientsParams};
 
     fn config() -> AutoencoderConfig {
-        AutoencoderConfig { channels: 8, levels: 3, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L1 }
+        AutoencoderConfig { channels: 8, levels: 3, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L1, upsample: Upsample::Transposed }
+    }
+
+    #[test]
+    fn nearest_doubling_repeats_each_value_over_a_block() {
+        let (_seeded, device) = crate::nn::seeded_for_test(2);
+        let x = Tensor::<4>::from_data(burn::tensor::TensorData::new(vec![1f32, 2.0, 3.0, 4.0], [1, 1, 2, 2]), &device);
+        let got: Vec<f32> = nearest_doubled(x).into_data().convert::<f32>().try_into_vec().unwrap();
+        assert_eq!(got, vec![1.0, 1.0, 2.0, 2.0, 1.0, 1.0, 2.0, 2.0, 3.0, 3.0, 4.0, 4.0, 3.0, 3.0, 4.0, 4.0]);
     }
 
     #[test]
     fn shapes_follow_the_levels() {
         let (_seeded, device) = crate::nn::seeded_for_test(0);
-        let ae = config().init(&device);
-        let x = Tensor::<4>::random([2, 3, 32, 32], Distribution::Uniform(-1.0, 1.0), &device);
-        let z = ae.encode(x.clone());
-        assert_eq!(z.dims(), [2, 4, 4, 4]);
-        assert_eq!(ae.decode(z).dims(), [2, 3, 32, 32]);
+        for upsample in [Upsample::Transposed, Upsample::Nearest] {
+            let ae = AutoencoderConfig { upsample, ..config() }.init(&device);
+            let x = Tensor::<4>::random([2, 3, 32, 32], Distribution::Uniform(-1.0, 1.0), &device);
+            let z = ae.encode(x.clone());
+            assert_eq!(z.dims(), [2, 4, 4, 4]);
+            assert_eq!(ae.decode(z).dims(), [2, 3, 32, 32], "{upsample:?}");
+        }
     }
 
     #[test]

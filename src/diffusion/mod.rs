@@ -13,7 +13,7 @@ mod scheduler;
 mod train;
 mod unet;
 
-pub use autoencoder::{Autoencoder, AutoencoderConfig, AutoencoderOutput, Reconstruction};
+pub use autoencoder::{Autoencoder, AutoencoderConfig, AutoencoderOutput, Reconstruction, Upsample};
 pub use conditioning::{tokenize, Conditioning, ConditioningConfig};
 pub use eval::{evaluate, EvalFlow, EvalOptions, EvalRow, AUTOENCODER, MEAN_FLOW, MODEL, ORACLE, ZERO_MOTION};
 pub use generator::{FlowGenerator, GeneratedFlow};
