@@ -30,7 +30,7 @@ collect:
 flow:
   model:
     autoencoder:
-      channels: 8            # first level; doubles per level up to 4x
+      channels: 16           # first level; doubles per level up to 4x (8: held-out ADE 5.65 / FDE 11.13 px against 5.43 / 9.54, 4.5 min less; docs/results/flow-model.md)
       levels: 3              # 32x32 flow frame -> 4x4 latent
       latent_channels: 4
       kl_weight: 1.0e-6
@@ -52,7 +52,7 @@ flow:
     guidance: 3.0
     fill_static: true        # static points take the nearest moving point's motion in training (a smooth field for the autoencoder)
     # Two departures from the paper's diffusion (epsilon, uncentred): on this config's
-    # 25 held-out episodes they take the ADE from 9.83 to 5.65 px in the same time
+    # 25 held-out episodes (8-channel autoencoder) they take the ADE from 9.83 to 5.65 px in the same time
     # (docs/results/flow-model.md). The paper's: prediction: epsilon, centre_latents: false.
     prediction: sample       # epsilon (the paper's) | sample (x_0) | v: what the UNet predicts
     centre_latents: true     # diffuse latents less the training mean latent (a zero prediction is the mean flow)

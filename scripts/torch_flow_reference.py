@@ -47,7 +47,7 @@ from torch import nn
 
 # configs/quickstart.yaml: `collect` (shapes) and `flow` (model and stages).
 T, GRID_H, GRID_W, SIZE = 32, 32, 32, 128
-AE = dict(channels=8, levels=3, latent_channels=4, kl_weight=1.0e-6)
+AE = dict(channels=16, levels=3, latent_channels=4, kl_weight=1.0e-6)
 UNET = dict(channels=32, multipliers=(1, 2), heads=4, motion_heads=4, lora_rank=8, lora_alpha=8.0)
 COND = dict(dim=64, vocab=512, max_words=12, patch=16, keypoint_stride=4)
 DDIM_STEPS, GUIDANCE = 25, 3.0
@@ -572,6 +572,7 @@ def main():
     ap.add_argument("--warmup", type=int, default=0, help="untimed steps (and generated flows) first; genflow times from the first (0)")
     ap.add_argument("--stages", nargs="+", default=["vae", "spatial", "motion", "joint", "generate"], choices=["vae", "spatial", "motion", "joint", "generate"])
     ap.add_argument("--sdpa", action="store_true", help="F.scaled_dot_product_attention instead of the explicit softmax(q k^T) v")
+    ap.add_argument("--ae-channels", type=int, default=AE["channels"], help="the autoencoder's first-level width (genflow: flow.model.autoencoder.channels)")
     ap.add_argument("--upsample", choices=["transposed", "nearest"], default="transposed", help="the decoder's upsampling (genflow: flow.model.autoencoder.upsample)")
     ap.add_argument("--count", action="store_true", help="print the parameter counts and exit")
     args = ap.parse_args()
@@ -579,6 +580,7 @@ def main():
     global USE_SDPA
     USE_SDPA = args.sdpa
     AE["upsample"] = args.upsample
+    AE["channels"] = args.ae_channels
     print_counts()
     if args.count:
         return
