@@ -110,7 +110,7 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions,
         means.entry(ds.manifest.episodes[i].task.clone()).or_insert_with(Vec::new).push(ds.sample(i)?.flow);
     }
     let means: std::collections::HashMap<String, Vec<(f32, f32, f32)>> = means.into_iter().map(|(k, v)| { let r: Vec<&Flow> = v.iter().collect(); (k, mean_displacement(&r)) }).collect();
-    let oracle = OraclePredictor::fit(&ds, &train)?;
+    let mut oracle = OraclePredictor::fit(&ds, &train)?;
     let mut names = vec![MODEL];
     if ablations {
         names.extend(ABLATIONS.iter().map(|a| a.0));

@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 
 use crate::data::{Dataset, EpisodeEntry, FlowSample};
 use crate::env::Env;
-use crate::flow::Flow;
+use crate::flow::{apply_displacement, Flow};
 use crate::robots::RobotKind;
 
 /// Ridge strength on standardised features: enough to keep constant and
@@ -32,7 +32,8 @@ struct Fit {
 
 pub struct OraclePredictor {
     fits: BTreeMap<(String, String), Fit>,
-    t: usize,
+    /// One environment per (task, robot), loaded once, for the tasks' initial conditions.
+    envs: BTreeMap<(String, String), Env>,
 }
 
 /// The initial condition's positions, in the name order of the task's map.
@@ -83,28 +84,19 @@ impl OraclePredictor {
             g.1.push(y);
         }
         let fits = groups.into_iter().map(|(k, (xs, ys))| (k, Fit::ridge(&xs, &ys))).collect();
-        Ok(Self { fits, t: ds.manifest.t })
+        Ok(Self { fits, envs })
     }
 
     /// The predicted flow for a held-out sample (`None`: no training episode
     /// of its task and robot): the first frame's points shifted rigidly.
-    pub fn predict(&self, sample: &FlowSample) -> Result<Option<Flow>> {
+    pub fn predict(&mut self, sample: &FlowSample) -> Result<Option<Flow>> {
         let key = (sample.entry.task.clone(), sample.entry.robot.clone());
         let Some(fit) = self.fits.get(&key) else { return Ok(None) };
-        let mut envs = BTreeMap::new();
-        let path = fit.apply(&features(&sample.entry, &mut envs)?);
-        let truth = &sample.flow;
-        let (t, n) = (self.t, truth.h * truth.w);
-        let mut f = truth.clone();
-        for k in 0..t {
-            for p in 0..n {
-                let (u0, v0, _) = truth.at(0, p);
-                f.data[k * n + p] = u0 + path[k] as f32;
-                f.data[(t + k) * n + p] = v0 + path[t + k] as f32;
-                f.data[(2 * t + k) * n + p] = 1.0;
-            }
-        }
-        Ok(Some(f))
+        let path = fit.apply(&features(&sample.entry, &mut self.envs)?);
+        // Every point takes the same displacement, visible throughout.
+        let (t, n) = (sample.flow.t, sample.flow.h * sample.flow.w);
+        let shift: Vec<(f32, f32, f32)> = (0..t).flat_map(|k| std::iter::repeat_n((path[k] as f32, path[t + k] as f32, 1.0), n)).collect();
+        Ok(Some(apply_displacement(&sample.flow, &shift)))
     }
 }
 
