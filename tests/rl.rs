@@ -761,6 +761,15 @@ fn report_tables_the_runs_from_their_own_records() {
     assert_eq!(record["episodes"], 2);
     assert_eq!(record["rows"].as_array().unwrap().len(), 5, "no noise and the paper's four settings");
     let rate = record["rows"][0]["success_rate"].as_f64().unwrap();
+    // Every episode has one ending, and the successes are the complete ones.
+    let ends = &record["rows"][0]["outcomes"];
+    let count = |k: &str| ends[k].as_u64().unwrap_or_else(|| panic!("no {k} in {ends}"));
+    assert_eq!(count("no_subgoal") + count("held_to_end") + count("left_incomplete") + count("complete") + count("complete_undone"), 2, "{ends}");
+    assert_eq!((count("complete") + count("complete_undone")) as f64 / 2.0, rate, "{ends}");
+    // A tiny policy fails, so pick-n-place names the parts of its test it failed.
+    if rate < 1.0 {
+        assert!(ends["unmet"].as_object().is_some_and(|m| !m.is_empty()), "{ends}");
+    }
 
     let out = ok(&["report", "--runs", runs.to_str().unwrap()]);
     let md = std::fs::read_to_string(runs.join("results.md")).unwrap();

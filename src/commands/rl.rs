@@ -179,7 +179,7 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
         let record = i == 0;
         policy = Some(p.chosen.clone());
         let seed_base = starts.seed_base(&p.cfg.rl);
-        let (rate, ret, _) = rl::evaluate(&p.agent, &mut p.env, episodes, seed_base, |env, ep| {
+        let (rate, ret, outcomes) = rl::evaluate(&p.agent, &mut p.env, episodes, seed_base, |env, ep| {
             if record && ep == 0 {
                 frames.push(env.overlay_frame()?);
             }
@@ -191,7 +191,7 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
             write_gif(&path, &frames, s, s, 10.0)?;
             gif = Some(path.display().to_string());
         }
-        rows.push(rl::NoiseEvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret });
+        rows.push(rl::NoiseEvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret, outcomes: rl::OutcomeCounts::of(&outcomes) });
     }
     let policy = policy.expect("at least one setting");
     // The run's own record of its held-out success (for `genflow report`),
@@ -212,6 +212,9 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
         let mut t = format!("{} ({which}) over {} episodes from {from}\n{:<12} {:>6} {:>6} {:>9} {:>12}\n", s.checkpoint, s.episodes, "noise", "gauss", "drift", "success", "mean return");
         for r in &s.rows {
             t.push_str(&format!("{:<12} {:>6.1} {:>6.1} {:>8.0}% {:>12.2}\n", r.setting, r.gauss, r.drift, 100.0 * r.success_rate, r.mean_return));
+        }
+        for r in &s.rows {
+            t.push_str(&format!("episodes ({}): {}\n", r.setting, r.outcomes.describe()));
         }
         if let Some(g) = &s.gif {
             t.push_str(&format!("rollout with generated (yellow) and tracked (cyan) keypoints: {g}"));

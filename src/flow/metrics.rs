@@ -1,6 +1,8 @@
 //! Flow-versus-flow errors over a set of points: average and final
 //! displacement error (ADE, FDE) in pixels, the delta-flow error (centroid
-//! translation in pixels and rotation), and visibility accuracy.
+//! translation in pixels and rotation, averaged over the frames, and the
+//! centroid's error at the last frame: where the reward's flow leads the
+//! object), and visibility accuracy.
 
 use serde::Serialize;
 
@@ -11,6 +13,8 @@ pub struct FlowErrors {
     pub ade: f64,
     pub fde: f64,
     pub translation_error: f64,
+    /// The centroid translation's error at the last frame, pixels.
+    pub end_translation_error: f64,
     pub rotation_error: f64,
     pub visibility_accuracy: f64,
 }
@@ -61,18 +65,23 @@ pub fn flow_errors(predicted: &Flow, truth: &Flow, points: &[usize]) -> FlowErro
             n += 1;
         }
     }
-    let (mut te, mut re) = (0.0, 0.0);
+    let (mut te, mut re, mut end) = (0.0, 0.0, 0.0);
     for k in 0..t {
         let (pt, pr) = delta_flow(predicted, points, k);
         let (tt, tr) = delta_flow(truth, points, k);
-        te += ((pt[0] - tt[0]).powi(2) + (pt[1] - tt[1]).powi(2)).sqrt() / t as f64;
+        let e = ((pt[0] - tt[0]).powi(2) + (pt[1] - tt[1]).powi(2)).sqrt();
+        te += e / t as f64;
         re += (pr - tr).abs() / t as f64;
+        if k == t - 1 {
+            end = e;
+        }
     }
     let m = points.len().max(1) as f64;
     FlowErrors {
         ade: ade / n.max(1) as f64,
         fde: fde / m,
         translation_error: te,
+        end_translation_error: end,
         rotation_error: re,
         visibility_accuracy: vis_ok as f64 / n.max(1) as f64,
     }
@@ -158,6 +167,7 @@ mod tests {
         // Displacements 0, 2, 4, 6, 8: ADE 4, FDE 8.
         assert!((still.ade - 4.0).abs() < 1e-9 && (still.fde - 8.0).abs() < 1e-9);
         assert!((still.translation_error - 4.0).abs() < 1e-9);
+        assert!((still.end_translation_error - 8.0).abs() < 1e-9 && perfect.end_translation_error == 0.0);
         let mean = apply_displacement(&truth, &mean_displacement(&[&truth]));
         assert!(flow_errors(&mean, &truth, &[0, 1]).ade < 1e-6);
     }

@@ -82,6 +82,9 @@ pub struct StepOut {
     /// Summed over the action repeat.
     pub terms: RewardTerms,
     pub success: bool,
+    /// The task's phase after the last environment step (as the task
+    /// reports it: the sub-goal of the moment, not the reward's latch).
+    pub phase: crate::tasks::Phase,
     pub done: bool,
     /// Environment steps taken (the action repeat, fewer at the time limit).
     pub env_steps: usize,
@@ -446,6 +449,7 @@ impl FlowEnv {
         self.note_grip(&full);
         let mut terms = RewardTerms::default();
         let mut success = false;
+        let mut last_phase = crate::tasks::Phase::default();
         let size = self.cfg.image_size as f64;
         let start = self.steps;
         for k in 0..self.cfg.action_repeat {
@@ -472,9 +476,10 @@ impl FlowEnv {
             phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.subgoal_seen;
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
             success |= info.phase.success;
+            last_phase = info.phase;
         }
         let done = self.steps >= self.cfg.episode_steps;
-        Ok(StepOut { obs: self.observe()?, terms, success, done, env_steps: self.steps - start })
+        Ok(StepOut { obs: self.observe()?, terms, success, phase: last_phase, done, env_steps: self.steps - start })
     }
 
     fn normalised(&self, p: [f64; 2]) -> [f32; 2] {

@@ -63,6 +63,9 @@ pub struct NoiseEvalRow {
     pub drift: f64,
     pub success_rate: f64,
     pub mean_return: f64,
+    /// How the episodes ended (absent in records written before it was kept).
+    #[serde(default)]
+    pub outcomes: super::outcome::OutcomeCounts,
 }
 
 impl HeldOut {

@@ -25,7 +25,9 @@ use super::curriculum::draw_share;
 use super::flow_env::{FlowEnv, StepOut};
 use super::loop_times::{LoopTimes, StepTimes};
 use super::replay::{Batch, Episode, Replay};
+use super::outcome::{EpisodeEnd, EpisodeOutcome, OutcomeTracker};
 use super::reward::RewardTerms;
+use crate::tasks::Phase;
 use crate::diffusion::FlowGenerator;
 use crate::io::{line_plot, read_csv, read_json, recover, write_atomic, write_csv, Commit, Plot, Report, Series};
 use crate::nn::{device, ComputeDevice};
@@ -188,30 +190,36 @@ pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64, kind: ComputeDevic
 }
 
 /// Runs `episodes` evaluation episodes with the mean action, from the
-/// starts `seed_base`, `seed_base + 1`, ...; (success rate, mean return).
-pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u64, mut on_step: impl FnMut(&mut FlowEnv, usize) -> Result<()>) -> Result<(f64, f64, Vec<bool>)> {
+/// starts `seed_base`, `seed_base + 1`, ...; (success rate, mean return,
+/// how each episode ended).
+pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u64, mut on_step: impl FnMut(&mut FlowEnv, usize) -> Result<()>) -> Result<(f64, f64, Vec<EpisodeEnd>)> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let (mut wins, mut ret) = (Vec::new(), 0.0);
+    let (mut outcomes, mut ret) = (Vec::new(), 0.0);
     for j in 0..episodes {
         let seed = seed_base + j as u64;
         let mut obs = env.reset(seed, seed)?;
         on_step(env, j)?;
-        let mut success = false;
+        let mut ending = OutcomeTracker::default();
         loop {
             let a = agent.act(&obs, 0.0, &mut rng);
             let out = env.step(&a)?;
             on_step(env, j)?;
             ret += out.terms.total;
-            success |= out.success;
+            // A success inside the action repeat counts, as in training;
+            // the last environment step's phase is the one the episode ends in.
+            ending.observe(&Phase { success: out.success, ..out.phase });
+            ending.observe(&out.phase);
             obs = out.obs;
             if out.done {
                 break;
             }
         }
-        wins.push(success);
+        let outcome = ending.outcome();
+        let unmet = if outcome == EpisodeOutcome::Complete { Vec::new() } else { env.env.task().unmet(env.env.world(), env.env.robot()) };
+        outcomes.push(EpisodeEnd { outcome, unmet });
     }
     let n = episodes.max(1) as f64;
-    Ok((wins.iter().filter(|&&w| w).count() as f64 / n, ret / n, wins))
+    Ok((outcomes.iter().filter(|e| e.outcome.is_success()).count() as f64 / n, ret / n, outcomes))
 }
 
 pub struct TrainOutcome {

@@ -125,6 +125,12 @@ pub trait Task: Send {
             .collect()
     }
     fn phase(&self, world: &World, robot: &dyn Robot) -> Phase;
+    /// The parts of the success test that fail now, by name (for `genflow
+    /// eval`'s account of failed episodes); empty where the task does not
+    /// break its test down.
+    fn unmet(&self, _world: &World, _robot: &dyn Robot) -> Vec<&'static str> {
+        Vec::new()
+    }
     /// A scripted expert for this task on this robot.
     fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert>;
     /// The camera the task is seen from.

@@ -104,18 +104,42 @@ impl Task for PickNPlace {
     }
 
     fn phase(&self, world: &World, robot: &dyn Robot) -> Phase {
-        let mug = world.body_pos(self.mug);
-        let ee: [f64; 3] = robot.ee_pose(world).position.into();
-        let grasped = robot.is_grasping(world, self.mug);
-        let above = world.site_pos(self.mug_bottom)[2] - world.site_pos(self.plate_top)[2];
-        let near = dist_xy(mug, world.body_pos(self.plate)) < SUCCESS_XY;
-        // Row-major rotation: element 8 is the world z of the mug's axis.
-        let standing = world.body_mat(self.mug)[8] > SUCCESS_UPRIGHT;
-        Phase { d_grip: dist(ee, mug), subgoal: grasped, success: near && above < SUCCESS_Z && standing && !grasped }
+        let t = self.tests(world, robot);
+        Phase { d_grip: t.d_grip, subgoal: t.grasped, success: t.near && t.resting && t.standing && !t.grasped }
+    }
+
+    fn unmet(&self, world: &World, robot: &dyn Robot) -> Vec<&'static str> {
+        let t = self.tests(world, robot);
+        [(t.near, "near the plate"), (t.resting, "resting on it"), (t.standing, "standing"), (!t.grasped, "released")].into_iter().filter(|(ok, _)| !ok).map(|(_, name)| name).collect()
     }
 
     fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
         Box::new(PickNPlaceExpert::new(self, robot, noise, seed))
+    }
+}
+
+/// The parts of the success test.
+struct SuccessTests {
+    d_grip: f64,
+    grasped: bool,
+    near: bool,
+    resting: bool,
+    standing: bool,
+}
+
+impl PickNPlace {
+    fn tests(&self, world: &World, robot: &dyn Robot) -> SuccessTests {
+        let mug = world.body_pos(self.mug);
+        let ee: [f64; 3] = robot.ee_pose(world).position.into();
+        let above = world.site_pos(self.mug_bottom)[2] - world.site_pos(self.plate_top)[2];
+        SuccessTests {
+            d_grip: dist(ee, mug),
+            grasped: robot.is_grasping(world, self.mug),
+            near: dist_xy(mug, world.body_pos(self.plate)) < SUCCESS_XY,
+            resting: above < SUCCESS_Z,
+            // Row-major rotation: element 8 is the world z of the mug's axis.
+            standing: world.body_mat(self.mug)[8] > SUCCESS_UPRIGHT,
+        }
     }
 }
 

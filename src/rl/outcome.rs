@@ -1,0 +1,151 @@
+//! How an evaluation episode ended, read from the task's phase signals
+//! alone, so that a failing policy says which phase it fails in (never
+//! reaching the sub-goal, holding on to the end, letting go short of
+//! the goal) without a task-specific test.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+use crate::tasks::Phase;
+
+/// The end of one episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EpisodeOutcome {
+    /// The sub-goal (grasp or contact) never held.
+    NoSubgoal,
+    /// The sub-goal still held at the last step, the task not complete
+    /// (for pick-n-place: the mug still in the gripper).
+    HeldToEnd,
+    /// The sub-goal held at some step and was left, the task not complete
+    /// (for pick-n-place: released off the plate, tipped, or dropped).
+    LeftIncomplete,
+    /// Complete at the last step.
+    Complete,
+    /// Complete at some step, not at the last one.
+    CompleteUndone,
+}
+
+impl EpisodeOutcome {
+    pub fn is_success(self) -> bool {
+        matches!(self, Self::Complete | Self::CompleteUndone)
+    }
+}
+
+/// Follows one episode's phases.
+#[derive(Clone, Debug, Default)]
+pub struct OutcomeTracker {
+    subgoal_seen: bool,
+    success_seen: bool,
+    last: Option<Phase>,
+}
+
+impl OutcomeTracker {
+    pub fn observe(&mut self, phase: &Phase) {
+        self.subgoal_seen |= phase.subgoal;
+        self.success_seen |= phase.success;
+        self.last = Some(*phase);
+    }
+
+    pub fn outcome(&self) -> EpisodeOutcome {
+        let last = self.last.unwrap_or_default();
+        match (self.success_seen, last.success, self.subgoal_seen, last.subgoal) {
+            (true, true, _, _) => EpisodeOutcome::Complete,
+            (true, false, _, _) => EpisodeOutcome::CompleteUndone,
+            (false, _, false, _) => EpisodeOutcome::NoSubgoal,
+            (false, _, true, true) => EpisodeOutcome::HeldToEnd,
+            (false, _, true, false) => EpisodeOutcome::LeftIncomplete,
+        }
+    }
+}
+
+/// How one episode ended: its outcome and, if it was not complete at
+/// the end, the parts of the task's success test that failed then.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EpisodeEnd {
+    pub outcome: EpisodeOutcome,
+    pub unmet: Vec<&'static str>,
+}
+
+/// Episodes by outcome (`genflow eval`'s breakdown, also in heldout.json).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct OutcomeCounts {
+    pub no_subgoal: usize,
+    pub held_to_end: usize,
+    pub left_incomplete: usize,
+    pub complete: usize,
+    pub complete_undone: usize,
+    /// Among the episodes not complete at the end: how many failed each
+    /// part of the success test at the last step.
+    #[serde(default)]
+    pub unmet: BTreeMap<String, usize>,
+}
+
+impl OutcomeCounts {
+    pub fn of(ends: &[EpisodeEnd]) -> Self {
+        let mut c = Self::default();
+        for e in ends {
+            for u in &e.unmet {
+                *c.unmet.entry(u.to_string()).or_default() += 1;
+            }
+            *match e.outcome {
+                EpisodeOutcome::NoSubgoal => &mut c.no_subgoal,
+                EpisodeOutcome::HeldToEnd => &mut c.held_to_end,
+                EpisodeOutcome::LeftIncomplete => &mut c.left_incomplete,
+                EpisodeOutcome::Complete => &mut c.complete,
+                EpisodeOutcome::CompleteUndone => &mut c.complete_undone,
+            } += 1;
+        }
+        c
+    }
+
+    pub fn total(&self) -> usize {
+        self.no_subgoal + self.held_to_end + self.left_incomplete + self.complete + self.complete_undone
+    }
+
+    /// One line for the eval summary.
+    pub fn describe(&self) -> String {
+        let mut s = format!(
+            "{} never reached the sub-goal, {} held it to the end, {} left it incomplete, {} complete at the end, {} complete then undone",
+            self.no_subgoal, self.held_to_end, self.left_incomplete, self.complete, self.complete_undone
+        );
+        if !self.unmet.is_empty() {
+            let parts: Vec<String> = self.unmet.iter().map(|(k, n)| format!("{n} not {k}")).collect();
+            s.push_str(&format!("; of those not complete at the end: {}", parts.join(", ")));
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn phase(subgoal: bool, success: bool) -> Phase {
+        Phase { d_grip: 0.0, subgoal, success }
+    }
+
+    #[test]
+    fn each_ending_is_told_apart() {
+        let run = |steps: &[(bool, bool)]| {
+            let mut t = OutcomeTracker::default();
+            for &(g, s) in steps {
+                t.observe(&phase(g, s));
+            }
+            t.outcome()
+        };
+        assert_eq!(run(&[(false, false), (false, false)]), EpisodeOutcome::NoSubgoal);
+        assert_eq!(run(&[(false, false), (true, false)]), EpisodeOutcome::HeldToEnd);
+        assert_eq!(run(&[(true, false), (false, false)]), EpisodeOutcome::LeftIncomplete);
+        assert_eq!(run(&[(true, false), (false, true)]), EpisodeOutcome::Complete);
+        assert_eq!(run(&[(true, false), (false, true), (true, false)]), EpisodeOutcome::CompleteUndone);
+        // Contact tasks may complete while the sub-goal holds.
+        assert_eq!(run(&[(true, true)]), EpisodeOutcome::Complete);
+        let all = [EpisodeOutcome::NoSubgoal, EpisodeOutcome::HeldToEnd, EpisodeOutcome::HeldToEnd, EpisodeOutcome::Complete, EpisodeOutcome::CompleteUndone];
+        let ends: Vec<EpisodeEnd> = all.iter().map(|&outcome| EpisodeEnd { outcome, unmet: if outcome == EpisodeOutcome::HeldToEnd { vec!["released", "near the plate"] } else { vec![] } }).collect();
+        let c = OutcomeCounts::of(&ends);
+        assert_eq!((c.no_subgoal, c.held_to_end, c.left_incomplete, c.complete, c.complete_undone, c.total()), (1, 2, 0, 1, 1, 5));
+        assert_eq!((c.unmet["released"], c.unmet["near the plate"], c.unmet.len()), (2, 2, 2));
+        assert!(c.describe().ends_with("2 not near the plate, 2 not released"), "{}", c.describe());
+        assert_eq!(all.iter().filter(|o| o.is_success()).count(), 2);
+    }
+}
