@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 
 fn tiny() -> FlowModelConfig {
     FlowModelConfig {
-        autoencoder: AutoencoderConfig { channels: 4, levels: 2, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L2, upsample: Upsample::Nearest },
+        autoencoder: AutoencoderConfig { channels: 4, levels: 2, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L2, upsample: Upsample::Nearest, out_norm: false },
         unet: UNetConfig { channels: 16, multipliers: vec![1, 2], heads: 2, motion_heads: 2, lora_rank: 2, lora_alpha: 2.0 },
         conditioning: ConditioningConfig { dim: 16, vocab: 64, max_words: 6, patch: 8, keypoint_stride: 2, image_stem: 1 },
         ddim_steps: 3,

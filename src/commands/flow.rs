@@ -98,12 +98,12 @@ pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions, kin
     let e = crate::diffusion::evaluate(checkpoint, dataset, seed, opts, kind)?;
     emit(&e, json, |e| {
         let mut s = format!(
-            "{} held-out episodes, sampling seed {}, {} draw(s) averaged per flow ({:.2} s per generated flow); errors in pixels (end: the centroid at the last frame):\n{:<20} {:>8} {:>8} {:>12} {:>8} {:>10} {:>10}\n",
-            e.episodes, e.seed, e.samples, e.seconds_per_flow, "", "ADE", "FDE", "translation", "end", "rotation", "visibility"
+            "{} held-out episodes, sampling seed {}, {} draw(s) averaged per flow ({:.2} s per generated flow); errors in pixels (end: the centroid at the last frame; reach: how far along the true last-frame translation it gets):\n{:<20} {:>8} {:>8} {:>12} {:>8} {:>7} {:>10} {:>10}\n",
+            e.episodes, e.seed, e.samples, e.seconds_per_flow, "", "ADE", "FDE", "translation", "end", "reach", "rotation", "visibility"
         );
         for r in &e.rows {
             let f = &r.errors;
-            s.push_str(&format!("{:<20} {:>8.2} {:>8.2} {:>12.2} {:>8.2} {:>10.1} {:>9.1}%\n", r.name, f.ade, f.fde, f.translation_error, f.end_translation_error, f.rotation_error, 100.0 * f.visibility_accuracy));
+            s.push_str(&format!("{:<20} {:>8.2} {:>8.2} {:>12.2} {:>8.2} {:>7.2} {:>10.1} {:>9.1}%\n", r.name, f.ade, f.fde, f.translation_error, f.end_translation_error, f.end_reach, f.rotation_error, 100.0 * f.visibility_accuracy));
         }
         s.push_str(&format!("generated (left) and true (right) tracks: {}", e.picture));
         s

@@ -29,6 +29,20 @@ pub struct AutoencoderConfig {
     /// How the decoder doubles its resolution.
     #[serde(default)]
     pub upsample: Upsample,
+    /// A GroupNorm before the last convolution of the encoder and of the
+    /// decoder, as Stable Diffusion's autoencoder has (the default of
+    /// earlier configs). A flow frame is close to one displacement over
+    /// the whole grid; a group norm maps such a field to the same unit
+    /// pattern whatever its size, so the magnitude has to be rebuilt from
+    /// edges, and late frames (the largest displacements) decode toward
+    /// the average one. `false`: no norm there, the residual path carries
+    /// the displacement to the output.
+    #[serde(default = "yes")]
+    pub out_norm: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// The decoder's upsampling.
@@ -58,7 +72,7 @@ pub struct Encoder {
     pub blocks: Vec<ResBlock>,
     pub downs: Vec<Conv2d>,
     pub mid: ResBlock,
-    pub norm_out: GroupNorm,
+    pub norm_out: Option<GroupNorm>,
     pub conv_out: Conv2d,
 }
 
@@ -71,7 +85,7 @@ pub struct Decoder {
     /// One per level with `Upsample::Nearest`, else empty.
     pub up_convs: Vec<Conv2d>,
     pub blocks: Vec<ResBlock>,
-    pub norm_out: GroupNorm,
+    pub norm_out: Option<GroupNorm>,
     pub conv_out: Conv2d,
 }
 
@@ -102,7 +116,7 @@ impl AutoencoderConfig {
             blocks: (0..self.levels).map(|l| ResBlock::new(c(l), c(l + 1), 0, device)).collect(),
             downs: (0..self.levels).map(|l| conv3x3(c(l + 1), c(l + 1), 2, device)).collect(),
             mid: ResBlock::new(top, top, 0, device),
-            norm_out: group_norm(top, device),
+            norm_out: self.out_norm.then(|| group_norm(top, device)),
             conv_out: conv3x3(top, 2 * self.latent_channels, 1, device),
         };
         let decoder = Decoder {
@@ -115,7 +129,7 @@ impl AutoencoderConfig {
                 .collect(),
             up_convs: (0..self.levels).rev().filter(|_| self.upsample == Upsample::Nearest).map(|l| conv3x3(c(l + 1), c(l + 1), 1, device)).collect(),
             blocks: (0..self.levels).rev().map(|l| ResBlock::new(c(l + 1), c(l), 0, device)).collect(),
-            norm_out: group_norm(c(0), device),
+            norm_out: self.out_norm.then(|| group_norm(c(0), device)),
             conv_out: conv3x3(c(0), 3, 1, device),
         };
         Autoencoder { encoder, decoder, latent_channels: self.latent_channels }
@@ -129,7 +143,7 @@ impl Encoder {
         for (block, down) in self.blocks.iter().zip(&self.downs) {
             h = down.forward(block.forward(h, None));
         }
-        let h = self.conv_out.forward(silu(self.norm_out.forward(self.mid.forward(h, None))));
+        let h = self.conv_out.forward(silu(normed(&self.norm_out, self.mid.forward(h, None))));
         let z = h.dims()[1] / 2;
         let mean = h.clone().narrow(1, 0, z);
         let logvar = h.narrow(1, z, z).clamp(-30.0, 20.0);
@@ -148,7 +162,14 @@ impl Decoder {
             };
             h = block.forward(up, None);
         }
-        self.conv_out.forward(silu(self.norm_out.forward(h)))
+        self.conv_out.forward(silu(normed(&self.norm_out, h)))
+    }
+}
+
+fn normed(norm: &Option<GroupNorm>, x: Tensor<4>) -> Tensor<4> {
+    match norm {
+        Some(n) => n.forward(x),
+        None => x,
     }
 }
 
@@ -196,7 +217,7 @@ mod tests {
     use burn::optim::{AdamWConfig, GradientsParams};
 
     fn config() -> AutoencoderConfig {
-        AutoencoderConfig { channels: 8, levels: 3, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L1, upsample: Upsample::Transposed }
+        AutoencoderConfig { channels: 8, levels: 3, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L1, upsample: Upsample::Transposed, out_norm: true }
     }
 
     #[test]
@@ -210,8 +231,9 @@ mod tests {
     #[test]
     fn shapes_follow_the_levels() {
         let (_seeded, device) = crate::nn::seeded_for_test(0);
-        for upsample in [Upsample::Transposed, Upsample::Nearest] {
-            let ae = AutoencoderConfig { upsample, ..config() }.init(&device);
+        for (upsample, out_norm) in [(Upsample::Transposed, true), (Upsample::Nearest, true), (Upsample::Transposed, false)] {
+            let ae = AutoencoderConfig { upsample, out_norm, ..config() }.init(&device);
+            assert_eq!((ae.encoder.norm_out.is_some(), ae.decoder.norm_out.is_some()), (out_norm, out_norm));
             let x = Tensor::<4>::random([2, 3, 32, 32], Distribution::Uniform(-1.0, 1.0), &device);
             let z = ae.encode(x.clone());
             assert_eq!(z.dims(), [2, 4, 4, 4]);
@@ -240,4 +262,34 @@ mod tests {
             assert!(last < first * factor, "{reconstruction:?} loss {first} -> {last}");
         }
     }
+
+    #[test]
+    fn without_the_output_norm_uniform_fields_keep_their_size() {
+        // Flow frames are close to one displacement over the grid; fields
+        // of eight sizes, the same training for both variants.
+        let sizes: Vec<f32> = (0..8).map(|i| -1.4 + 0.4 * i as f32).collect();
+        let field: Vec<f32> = sizes.iter().flat_map(|&d| [vec![d; 1024], vec![-0.5 * d; 1024], vec![1.0; 1024]].concat()).collect();
+        let mut errors = Vec::new();
+        for out_norm in [true, false] {
+            let (_seeded, device) = crate::nn::seeded_for_test(3);
+            let device = device.autodiff();
+            let cfg = AutoencoderConfig { out_norm, ..config() };
+            let mut ae = cfg.init(&device);
+            let x = Tensor::<4>::from_data(burn::tensor::TensorData::new(field.clone(), [8, 3, 32, 32]), &device);
+            let mut opt = AdamWConfig::new().init();
+            for _ in 0..STEPS {
+                let (loss, _) = ae.loss(x.clone(), &cfg);
+                let grads = GradientsParams::from_grads(loss.backward(), &ae);
+                ae = opt.step(2e-3, ae, grads);
+            }
+            let out: Vec<f32> = ae.decode(ae.encode(x.clone())).into_data().convert::<f32>().try_into_vec().unwrap();
+            // The u channel's mean error over each field.
+            let err = sizes.iter().enumerate().map(|(i, &d)| (out[i * 3072..i * 3072 + 1024].iter().sum::<f32>() / 1024.0 - d).abs()).sum::<f32>() / 8.0;
+            errors.push(err);
+        }
+        assert!(errors[1] < 0.5 * errors[0], "mean u error with the output norm {}, without {}", errors[0], errors[1]);
+    }
 }
+
+#[cfg(test)]
+const STEPS: usize = 60;

@@ -60,6 +60,7 @@ fn add(a: &mut FlowErrors, b: &FlowErrors, n: f64) {
     a.fde += b.fde / n;
     a.translation_error += b.translation_error / n;
     a.end_translation_error += b.end_translation_error / n;
+    a.end_reach += b.end_reach / n;
     a.rotation_error += b.rotation_error / n;
     a.visibility_accuracy += b.visibility_accuracy / n;
 }

@@ -737,7 +737,7 @@ mod tests {
     #[test]
     fn cached_latents_are_the_encoders_for_the_same_frames() {
         let (_seeded, device) = crate::nn::seeded_for_test(3);
-        let ae = AutoencoderConfig { channels: 8, levels: 2, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L1, upsample: Default::default() }.init(&device);
+        let ae = AutoencoderConfig { channels: 8, levels: 2, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L1, upsample: Default::default(), out_norm: true }.init(&device);
         let (t, h, w) = (3, 8, 8);
         let frames: Vec<Vec<f32>> = (0..2).map(|e| (0..t * 3 * h * w).map(|i| ((i * 7 + e * 13) % 17) as f32 / 8.5 - 1.0).collect()).collect();
         let data = Data { samples: Vec::new(), frames, t, h, w };

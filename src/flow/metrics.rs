@@ -15,6 +15,9 @@ pub struct FlowErrors {
     pub translation_error: f64,
     /// The centroid translation's error at the last frame, pixels.
     pub end_translation_error: f64,
+    /// The predicted last-frame centroid translation projected on the true
+    /// one, as a share of it (1: as far as the truth; below 1: short of it).
+    pub end_reach: f64,
     pub rotation_error: f64,
     pub visibility_accuracy: f64,
 }
@@ -65,7 +68,7 @@ pub fn flow_errors(predicted: &Flow, truth: &Flow, points: &[usize]) -> FlowErro
             n += 1;
         }
     }
-    let (mut te, mut re, mut end) = (0.0, 0.0, 0.0);
+    let (mut te, mut re, mut end, mut reach) = (0.0, 0.0, 0.0, 1.0);
     for k in 0..t {
         let (pt, pr) = delta_flow(predicted, points, k);
         let (tt, tr) = delta_flow(truth, points, k);
@@ -74,6 +77,10 @@ pub fn flow_errors(predicted: &Flow, truth: &Flow, points: &[usize]) -> FlowErro
         re += (pr - tr).abs() / t as f64;
         if k == t - 1 {
             end = e;
+            let len2 = tt[0] * tt[0] + tt[1] * tt[1];
+            if len2 > 1e-9 {
+                reach = (pt[0] * tt[0] + pt[1] * tt[1]) / len2;
+            }
         }
     }
     let m = points.len().max(1) as f64;
@@ -82,6 +89,7 @@ pub fn flow_errors(predicted: &Flow, truth: &Flow, points: &[usize]) -> FlowErro
         fde: fde / m,
         translation_error: te,
         end_translation_error: end,
+        end_reach: reach,
         rotation_error: re,
         visibility_accuracy: vis_ok as f64 / n.max(1) as f64,
     }
@@ -168,6 +176,7 @@ mod tests {
         assert!((still.ade - 4.0).abs() < 1e-9 && (still.fde - 8.0).abs() < 1e-9);
         assert!((still.translation_error - 4.0).abs() < 1e-9);
         assert!((still.end_translation_error - 8.0).abs() < 1e-9 && perfect.end_translation_error == 0.0);
+        assert!(still.end_reach.abs() < 1e-9 && (perfect.end_reach - 1.0).abs() < 1e-9);
         let mean = apply_displacement(&truth, &mean_displacement(&[&truth]));
         assert!(flow_errors(&mean, &truth, &[0, 1]).ade < 1e-6);
     }

@@ -414,6 +414,16 @@ impl FlowEnv {
         ((s as f64 * (t - 1) as f64 / self.cfg.flow_horizon as f64).round() as usize).min(t - 1)
     }
 
+    /// How far (pixels) the tracked centroid has moved from where the
+    /// generated flow's last frame takes it: at an episode's end, whether a
+    /// failed policy did not follow the flow or the flow led it astray.
+    pub fn gap_to_flow_end(&self) -> Option<f64> {
+        let f = self.flow.as_ref()?;
+        let size = self.cfg.image_size as f64;
+        let (now, end) = (self.observed_delta(), f.delta(f.frames() - 1, size));
+        Some(size * (now.translation[0] - end.translation[0]).hypot(now.translation[1] - end.translation[1]))
+    }
+
     /// The observed delta-flow now.
     pub fn observed_delta(&self) -> DeltaFlow {
         DeltaFlow::of(&self.first, &self.now, self.cfg.image_size as f64)

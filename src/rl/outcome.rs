@@ -60,14 +60,17 @@ impl OutcomeTracker {
 
 /// How one episode ended: its outcome and, if it was not complete at
 /// the end, the parts of the task's success test that failed then.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct EpisodeEnd {
     pub outcome: EpisodeOutcome,
     pub unmet: Vec<&'static str>,
+    /// Pixels between the tracked centroid's translation at the last step
+    /// and the generated flow's last frame (None without a flow).
+    pub gap_to_flow_end: Option<f64>,
 }
 
 /// Episodes by outcome (`genflow eval`'s breakdown, also in heldout.json).
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct OutcomeCounts {
     pub no_subgoal: usize,
     pub held_to_end: usize,
@@ -78,11 +81,23 @@ pub struct OutcomeCounts {
     /// part of the success test at the last step.
     #[serde(default)]
     pub unmet: BTreeMap<String, usize>,
+    /// Mean pixels from the generated flow's last frame at the last step,
+    /// over the successes and over the rest (None: no such episode, or no flow).
+    #[serde(default)]
+    pub gap_to_flow_end_success: Option<f64>,
+    #[serde(default)]
+    pub gap_to_flow_end_failure: Option<f64>,
 }
 
 impl OutcomeCounts {
     pub fn of(ends: &[EpisodeEnd]) -> Self {
         let mut c = Self::default();
+        let mean = |success: bool| {
+            let gaps: Vec<f64> = ends.iter().filter(|e| e.outcome.is_success() == success).filter_map(|e| e.gap_to_flow_end).collect();
+            (!gaps.is_empty()).then(|| gaps.iter().sum::<f64>() / gaps.len() as f64)
+        };
+        c.gap_to_flow_end_success = mean(true);
+        c.gap_to_flow_end_failure = mean(false);
         for e in ends {
             for u in &e.unmet {
                 *c.unmet.entry(u.to_string()).or_default() += 1;
@@ -111,6 +126,10 @@ impl OutcomeCounts {
         if !self.unmet.is_empty() {
             let parts: Vec<String> = self.unmet.iter().map(|(k, n)| format!("{n} not {k}")).collect();
             s.push_str(&format!("; of those not complete at the end: {}", parts.join(", ")));
+        }
+        let gap = |g: Option<f64>| g.map_or("-".to_string(), |g| format!("{g:.1} px"));
+        if self.gap_to_flow_end_success.is_some() || self.gap_to_flow_end_failure.is_some() {
+            s.push_str(&format!("; the object's end from the generated flow's end: {} in successes, {} in failures", gap(self.gap_to_flow_end_success), gap(self.gap_to_flow_end_failure)));
         }
         s
     }
@@ -141,11 +160,13 @@ mod tests {
         // Contact tasks may complete while the sub-goal holds.
         assert_eq!(run(&[(true, true)]), EpisodeOutcome::Complete);
         let all = [EpisodeOutcome::NoSubgoal, EpisodeOutcome::HeldToEnd, EpisodeOutcome::HeldToEnd, EpisodeOutcome::Complete, EpisodeOutcome::CompleteUndone];
-        let ends: Vec<EpisodeEnd> = all.iter().map(|&outcome| EpisodeEnd { outcome, unmet: if outcome == EpisodeOutcome::HeldToEnd { vec!["released", "near the plate"] } else { vec![] } }).collect();
+        let ends: Vec<EpisodeEnd> = all.iter().map(|&outcome| EpisodeEnd { outcome, unmet: if outcome == EpisodeOutcome::HeldToEnd { vec!["released", "near the plate"] } else { vec![] }, gap_to_flow_end: Some(if outcome.is_success() { 1.0 } else { 4.0 }) }).collect();
         let c = OutcomeCounts::of(&ends);
         assert_eq!((c.no_subgoal, c.held_to_end, c.left_incomplete, c.complete, c.complete_undone, c.total()), (1, 2, 0, 1, 1, 5));
         assert_eq!((c.unmet["released"], c.unmet["near the plate"], c.unmet.len()), (2, 2, 2));
-        assert!(c.describe().ends_with("2 not near the plate, 2 not released"), "{}", c.describe());
+        assert!(c.describe().contains("2 not near the plate, 2 not released;"), "{}", c.describe());
+        assert_eq!((c.gap_to_flow_end_success, c.gap_to_flow_end_failure), (Some(1.0), Some(4.0)));
+        assert!(c.describe().ends_with("1.0 px in successes, 4.0 px in failures"), "{}", c.describe());
         assert_eq!(all.iter().filter(|o| o.is_success()).count(), 2);
     }
 }
