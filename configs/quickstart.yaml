@@ -35,6 +35,7 @@ flow:
       latent_channels: 4
       kl_weight: 1.0e-6
       reconstruction: l1     # Stable Diffusion's L1 (l2: mean squared error)
+      out_norm: false        # no GroupNorm before the last convolutions (Stable Diffusion's has one): held-out ADE 5.43 -> 4.98 px, the flow's end 9.59 -> 8.55 px (docs/results/flow-model.md)
     unet:
       channels: 32
       multipliers: [1, 2]    # 4x4 and 2x2 latent resolutions
@@ -91,10 +92,10 @@ rl:
   tracker_checkpoint: null
   image_size: 128          # frames for the flow model and the tracker
   pixels_size: 84
-  # c: R_delta reaches 0 at half an image width. success: the paper's 1.0 equals the best
+  # c: R_delta reaches 0 at 0.32 image widths (0.25: half a width; the sphere's held-out success 32% -> 50%, docs/results/rl-pick-n-place.md). success: the paper's 1.0 equals the best
   # shaped step (alpha + beta), so releasing the mug on the plate was barely worth it.
   # latch_subgoal: after the grasp, alpha + beta R_delta for the rest of the episode, also after a release (the paper's phases).
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 2.0, reach_open: false, reach: 1.0, latch_subgoal: true}
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.1, success: 2.0, reach_open: false, reach: 1.0, latch_subgoal: true}
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99
   nstep: 3

@@ -144,6 +144,7 @@ fn pipeline_runs_end_to_end_and_writes_a_report() {
     assert!(stdout.contains("pipeline done"), "{stdout}");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("Success rate:") && report.contains("over 2 evaluation episodes"), "{report}");
+    assert!(report.contains("How the episodes ended: ") && report.contains("complete at the end"), "{report}");
     for f in ["dataset/manifest.json", "flow-model/denoiser.safetensors", "rl/actor.safetensors", "rl/replay.npz", "rl/success.png", "rl/rewards.png", "rl/eval.gif", "rl/train.csv", "rl/eval.csv"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }

@@ -60,6 +60,9 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
         trained.frames
     ));
     md.push_str(&format!("**Success rate: {:.0}%** over {} evaluation episodes (held-out starts).\n\n", 100.0 * rate, ev.episodes));
+    if let Some(r) = ev.rows.first() {
+        md.push_str(&format!("How the episodes ended: {}.\n\n", r.outcomes.describe()));
+    }
     match &ev.policy.best {
         Some(b) => md.push_str(&format!(
             "The policy evaluated is the run's best: the networks at frame {}, which scored {:.0}% at its training evaluation (starts of their own, not the held-out ones above).\n\n",
@@ -81,14 +84,14 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
         md.push('\n');
     }
     md.push_str(&format!(
-        "Dataset: {} episodes kept, {:.1} episodes/s.\n\nFlow model, {} held-out episodes (pixels at {} px):\n\n| flow | ADE | FDE | centroid translation error |\n|---|---|---|---|\n",
+        "Dataset: {} episodes kept, {:.1} episodes/s.\n\nFlow model, {} held-out episodes (pixels at {} px):\n\n| flow | ADE | FDE | centroid translation error | centroid error at the last frame |\n|---|---|---|---|---|\n",
         collected.kept.values().sum::<usize>(),
         collected.episodes_per_s,
         flow_eval.episodes,
         cfg.collect.size,
     ));
     for r in &flow_eval.rows {
-        md.push_str(&format!("| {} | {:.2} | {:.2} | {:.2} |\n", r.name, r.errors.ade, r.errors.fde, r.errors.translation_error));
+        md.push_str(&format!("| {} | {:.2} | {:.2} | {:.2} | {:.2} |\n", r.name, r.errors.ade, r.errors.fde, r.errors.translation_error, r.errors.end_translation_error));
     }
     md.push('\n');
     md.push_str("Evaluation during training:\n\n| frame | success | mean return |\n|---|---|---|\n");

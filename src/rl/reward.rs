@@ -11,13 +11,13 @@
 //! translation is in image widths, and the rotation (the mean 2-D cross
 //! product, pixels squared) is divided by the first frame's mean squared
 //! distance of the points from their centroid, which makes it the sine of
-//! the rotation angle for a rigid turn. C is not published; genflow's
-//! default is C = 0.25, so that R_delta falls to 0 only half an image width
-//! from the generated delta-flow: the flow term then shapes the whole carry
-//! (pick-n-place moves the mug 0.3 to 0.5 image widths), also when the
-//! policy runs behind the generated flow's pace. With C = 0.01 (zero at 10%
-//! of the width) a first quickstart run got almost no flow reward, because a
-//! policy that grasps later than the expert is already that far behind.
+//! the rotation angle for a rigid turn. C is not published: R_delta falls
+//! to 0 sqrt(C) image widths from the generated delta-flow. The quickstart's
+//! C = 0.1 (0.32 widths) still shapes most of the carry (pick-n-place moves
+//! the mug 0.3 to 0.5 widths) and is sharp enough near the flow's end that
+//! following it there pays; the paper config's 0.25 is nearly flat there
+//! (0.96 a tenth of the width off), and C = 0.01 pays almost nothing to a
+//! policy that grasps later than the expert (docs/design/reward.md).
 
 use serde::Serialize;
 
