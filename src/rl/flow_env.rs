@@ -82,9 +82,6 @@ pub struct StepOut {
     /// Summed over the action repeat.
     pub terms: RewardTerms,
     pub success: bool,
-    /// The task's phase after the last environment step (as the task
-    /// reports it: the sub-goal of the moment, not the reward's latch).
-    pub phase: crate::tasks::Phase,
     pub done: bool,
     /// Environment steps taken (the action repeat, fewer at the time limit).
     pub env_steps: usize,
@@ -414,6 +411,11 @@ impl FlowEnv {
         ((s as f64 * (t - 1) as f64 / self.cfg.flow_horizon as f64).round() as usize).min(t - 1)
     }
 
+    /// Whether the sub-goal has held at any environment step of this episode.
+    pub fn subgoal_seen(&self) -> bool {
+        self.subgoal_seen
+    }
+
     /// How far (pixels) the tracked centroid has moved from where the
     /// generated flow's last frame takes it: at an episode's end, whether a
     /// failed policy did not follow the flow or the flow led it astray.
@@ -459,7 +461,6 @@ impl FlowEnv {
         self.note_grip(&full);
         let mut terms = RewardTerms::default();
         let mut success = false;
-        let mut last_phase = crate::tasks::Phase::default();
         let size = self.cfg.image_size as f64;
         let start = self.steps;
         for k in 0..self.cfg.action_repeat {
@@ -486,10 +487,9 @@ impl FlowEnv {
             phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.subgoal_seen;
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
             success |= info.phase.success;
-            last_phase = info.phase;
         }
         let done = self.steps >= self.cfg.episode_steps;
-        Ok(StepOut { obs: self.observe()?, terms, success, phase: last_phase, done, env_steps: self.steps - start })
+        Ok(StepOut { obs: self.observe()?, terms, success, done, env_steps: self.steps - start })
     }
 
     fn normalised(&self, p: [f64; 2]) -> [f32; 2] {

@@ -27,7 +27,7 @@ pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};
 pub use loop_times::LoopTimes;
 pub use noise::{perturb, PAPER_SETTINGS};
 pub use obs_norm::ObsNorm;
-pub use outcome::{EpisodeEnd, EpisodeOutcome, OutcomeCounts, OutcomeTracker};
+pub use outcome::{EpisodeEnd, EpisodeOutcome, OutcomeCounts};
 pub use replay::{Batch, Episode, Obs, Replay};
 pub use reward::{r_delta, reward, DeltaFlow, RewardTerms};
 pub use results::{HeldOut, NoiseEvalRow, RunResult, HELDOUT_FILE, PAPER_TASKS};

@@ -26,35 +26,20 @@ pub enum EpisodeOutcome {
 }
 
 impl EpisodeOutcome {
+    /// The outcome of an episode from whether the task was complete and
+    /// the sub-goal held at any of its steps, and its phase at the end.
+    pub fn of(success_seen: bool, subgoal_seen: bool, last: &Phase) -> Self {
+        match (success_seen, last.success, subgoal_seen, last.subgoal) {
+            (true, true, _, _) => Self::Complete,
+            (true, false, _, _) => Self::CompleteUndone,
+            (false, _, false, _) => Self::NoSubgoal,
+            (false, _, true, true) => Self::HeldToEnd,
+            (false, _, true, false) => Self::LeftIncomplete,
+        }
+    }
+
     pub fn is_success(self) -> bool {
         matches!(self, Self::Complete | Self::CompleteUndone)
-    }
-}
-
-/// Follows one episode's phases.
-#[derive(Clone, Debug, Default)]
-pub struct OutcomeTracker {
-    subgoal_seen: bool,
-    success_seen: bool,
-    last: Option<Phase>,
-}
-
-impl OutcomeTracker {
-    pub fn observe(&mut self, phase: &Phase) {
-        self.subgoal_seen |= phase.subgoal;
-        self.success_seen |= phase.success;
-        self.last = Some(*phase);
-    }
-
-    pub fn outcome(&self) -> EpisodeOutcome {
-        let last = self.last.unwrap_or_default();
-        match (self.success_seen, last.success, self.subgoal_seen, last.subgoal) {
-            (true, true, _, _) => EpisodeOutcome::Complete,
-            (true, false, _, _) => EpisodeOutcome::CompleteUndone,
-            (false, _, false, _) => EpisodeOutcome::NoSubgoal,
-            (false, _, true, true) => EpisodeOutcome::HeldToEnd,
-            (false, _, true, false) => EpisodeOutcome::LeftIncomplete,
-        }
     }
 }
 
@@ -145,12 +130,11 @@ mod tests {
 
     #[test]
     fn each_ending_is_told_apart() {
+        // An episode's (sub-goal, complete) per step, folded as evaluate does.
         let run = |steps: &[(bool, bool)]| {
-            let mut t = OutcomeTracker::default();
-            for &(g, s) in steps {
-                t.observe(&phase(g, s));
-            }
-            t.outcome()
+            let (g, s) = (steps.iter().any(|p| p.0), steps.iter().any(|p| p.1));
+            let &(lg, ls) = steps.last().unwrap();
+            EpisodeOutcome::of(s, g, &phase(lg, ls))
         };
         assert_eq!(run(&[(false, false), (false, false)]), EpisodeOutcome::NoSubgoal);
         assert_eq!(run(&[(false, false), (true, false)]), EpisodeOutcome::HeldToEnd);

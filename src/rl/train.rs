@@ -25,9 +25,8 @@ use super::curriculum::draw_share;
 use super::flow_env::{FlowEnv, StepOut};
 use super::loop_times::{LoopTimes, StepTimes};
 use super::replay::{Batch, Episode, Replay};
-use super::outcome::{EpisodeEnd, EpisodeOutcome, OutcomeTracker};
+use super::outcome::{EpisodeEnd, EpisodeOutcome};
 use super::reward::RewardTerms;
-use crate::tasks::Phase;
 use crate::diffusion::FlowGenerator;
 use crate::io::{line_plot, read_csv, read_json, recover, write_atomic, write_csv, Commit, Plot, Report, Series};
 use crate::nn::{device, ComputeDevice};
@@ -199,22 +198,19 @@ pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u6
         let seed = seed_base + j as u64;
         let mut obs = env.reset(seed, seed)?;
         on_step(env, j)?;
-        let mut ending = OutcomeTracker::default();
+        let mut success = false;
         loop {
             let a = agent.act(&obs, 0.0, &mut rng);
             let out = env.step(&a)?;
             on_step(env, j)?;
             ret += out.terms.total;
-            // A success inside the action repeat counts, as in training;
-            // the last environment step's phase is the one the episode ends in.
-            ending.observe(&Phase { success: out.success, ..out.phase });
-            ending.observe(&out.phase);
+            success |= out.success;
             obs = out.obs;
             if out.done {
                 break;
             }
         }
-        let outcome = ending.outcome();
+        let outcome = EpisodeOutcome::of(success, env.subgoal_seen(), &env.env.phase());
         let unmet = if outcome == EpisodeOutcome::Complete { Vec::new() } else { env.env.task().unmet(env.env.world(), env.env.robot()) };
         outcomes.push(EpisodeEnd { outcome, unmet, gap_to_flow_end: env.gap_to_flow_end() });
     }
