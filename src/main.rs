@@ -236,6 +236,11 @@ enum Command {
         /// (the run's own training starts, to see how much it overfits them).
         #[arg(long, value_enum, default_value = "held-out")]
         starts: genflow::rl::EvalStarts,
+        /// Also write every decision of every episode (the action, the tool,
+        /// the gripper, the object's pose, the phase) to this CSV file
+        /// (with `--sweep`, of the first setting).
+        #[arg(long)]
+        trace: Option<PathBuf>,
         #[arg(long, value_enum, default_value = "flex")]
         device: genflow::nn::ComputeDevice,
         #[command(flatten)]
@@ -586,10 +591,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Eval { command: Some(EvalCommand::Flow { checkpoint, dataset, seed, samples, no_ablations, device }), common, .. } => {
             commands::flow::eval(&checkpoint, &dataset, seed, genflow::diffusion::EvalOptions { ablations: !no_ablations, samples }, device, common.json).map(|_| ())
         }
-        Command::Eval { command: None, checkpoint, episodes, noise, sweep, starts, device, common } => {
+        Command::Eval { command: None, checkpoint, episodes, noise, sweep, starts, trace, device, common } => {
             let Some(checkpoint) = checkpoint else { anyhow::bail!("eval: give --checkpoint runs/NAME (a train-rl run), or use `eval flow` / `eval tracker`") };
             let noise = noise.as_deref().map(commands::rl::parse_noise).transpose()?;
-            commands::rl::eval_policy(&checkpoint, episodes, noise, sweep.is_some(), starts, device, common.json).map(|_| ())
+            commands::rl::eval_policy(&checkpoint, episodes, noise, sweep.is_some(), starts, trace.as_deref(), device, common.json).map(|_| ())
         }
         Command::TrainRl { rl, out, seed, device, common } => {
             let cfg = common.load()?;

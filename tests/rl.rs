@@ -354,6 +354,31 @@ fn the_best_policy_is_kept_and_eval_uses_it() {
     assert_eq!(v["starts"].as_str(), Some("training"), "{v}");
     let err = genflow(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "3", "--starts", "training"]);
     assert!(!err.status.success() && String::from_utf8_lossy(&err.stderr).contains("only 2 training starts"), "{}", String::from_utf8_lossy(&err.stderr));
+    // --trace writes one row per decision (and one per reset) of every episode.
+    let trace = dir.join("trace.csv");
+    ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "2", "--trace", trace.to_str().unwrap()]);
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |k: &str| header.iter().position(|&h| h == k).unwrap_or_else(|| panic!("no column {k} in {header:?}"));
+    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let decisions = c.rl.episode_steps.div_ceil(c.rl.action_repeat);
+    for ep in 0..2 {
+        let mine: Vec<&Vec<&str>> = rows.iter().filter(|r| r[col("episode")] == ep.to_string()).collect();
+        assert_eq!(mine.len(), 1 + decisions, "episode {ep}: a reset row and one per decision");
+        assert!(mine[0][col("act_x")].is_empty() && !mine[1][col("act_x")].is_empty(), "no action at the reset, one after it");
+        assert_eq!(mine.last().unwrap()[col("env_step")], c.rl.episode_steps.to_string());
+        for r in &mine {
+            let f = |k: &str| r[col(k)].parse::<f64>().unwrap();
+            let q = [f("object_qw"), f("object_qx"), f("object_qy"), f("object_qz")];
+            assert!((q.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-6, "a unit quaternion: {q:?}");
+            assert!(f("tool_z") > 0.0 && (-1.0..=1.0).contains(&f("object_upright")) && (0.0..=1.0).contains(&f("opening")), "{r:?}");
+        }
+    }
+    // A trace into a folder that does not exist fails before the evaluation runs.
+    let bad = dir.join("no-such-folder").join("trace.csv");
+    let err = genflow(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1", "--trace", bad.to_str().unwrap()]);
+    assert!(!err.status.success() && String::from_utf8_lossy(&err.stderr).contains("--trace"), "{}", String::from_utf8_lossy(&err.stderr));
+    assert!(!bad.parent().unwrap().exists());
 }
 
 /// The tiny RL env with the expert's own flow as the target, one env step per action.

@@ -224,3 +224,35 @@ fn mishaps_are_detected() {
     let sunk = env.step(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
     assert!(sunk.mishap.sunk, "{:?}", sunk.mishap);
 }
+
+/// Sent beyond its reach (the workspace box's far corners, above its
+/// reach at the far side), the UR5 stops at the edge of what it can reach
+/// with the tool still pointing down, and comes back when told to. Before,
+/// the damped IK's compromise tilted the tool and folded the arm over the
+/// table's edge, the tool 5-12 cm below the table top and stuck there.
+#[test]
+fn ur5_stops_at_the_edge_of_its_reach() {
+    use genflow::env::Env;
+    let mut env = Env::new("pick-n-place", genflow::robots::RobotKind::Ur5).unwrap();
+    let drive = |env: &mut Env, goal: [f64; 3], steps: usize| -> f64 {
+        let mut lowest = f64::INFINITY;
+        for _ in 0..steps {
+            let ee = env.robot().ee_pose(env.world()).position;
+            let a: Vec<f64> = (0..3).map(|k| ((goal[k] - ee[k]) / 0.03).clamp(-1.0, 1.0)).chain([0.0, 0.0, 0.0, -1.0]).collect();
+            env.step(&a).unwrap();
+            lowest = lowest.min(env.robot().ee_pose(env.world()).position.z);
+        }
+        lowest
+    };
+    for (i, goal) in [[0.95, -0.55, 0.03], [0.95, 0.55, 0.3], [0.95, 0.0, 0.3], [0.6, 0.45, 0.55], [0.7, 0.0, 0.55]].into_iter().enumerate() {
+        env.reset(3 + i as u64).unwrap();
+        let start = env.robot().ee_pose(env.world()).rotation;
+        let lowest = drive(&mut env, goal, 40);
+        let far = env.robot().ee_pose(env.world());
+        assert!(lowest > 0.02, "sent to {goal:?}: the tool dropped to z {lowest:.3}");
+        assert!(far.rotation.angle_to(&start) < 3f64.to_radians(), "sent to {goal:?}: the tool tilted {:.1} degrees", far.rotation.angle_to(&start).to_degrees());
+        drive(&mut env, [0.5, 0.0, 0.2], 40);
+        let back = env.robot().ee_pose(env.world()).position;
+        assert!((back - Vector3::new(0.5, 0.0, 0.2)).norm() < 0.01, "sent to {goal:?} and back: the tool is at {back:?}");
+    }
+}

@@ -45,7 +45,7 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
 
     eprintln!("[4/4] eval -> {}", rl_dir.display());
     let t = Instant::now();
-    let ev = super::rl::eval_policy(&rl_dir, cfg.pipeline.eval_episodes, None, false, crate::rl::EvalStarts::HeldOut, kind, json)?;
+    let ev = super::rl::eval_policy(&rl_dir, cfg.pipeline.eval_episodes, None, false, crate::rl::EvalStarts::HeldOut, None, kind, json)?;
     times.push(("eval", t.elapsed().as_secs_f64()));
     let total = t0.elapsed().as_secs_f64();
 

@@ -130,6 +130,8 @@ pub struct EvalSummary {
     pub starts: rl::EvalStarts,
     pub rows: Vec<rl::NoiseEvalRow>,
     pub gif: Option<String>,
+    /// `--trace`: the per-decision CSV.
+    pub trace: Option<String>,
     /// The networks evaluated.
     pub policy: ChosenPolicy,
 }
@@ -152,10 +154,20 @@ pub fn parse_noise(s: &str) -> Result<(f64, f64)> {
     Ok((g, d))
 }
 
-pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep: bool, starts: rl::EvalStarts, kind: ComputeDevice, json: bool) -> Result<EvalSummary> {
+pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep: bool, starts: rl::EvalStarts, trace: Option<&Path>, kind: ComputeDevice, json: bool) -> Result<EvalSummary> {
     if episodes == 0 {
         bail!("--episodes: expected at least 1");
     }
+    if let Some(t) = trace {
+        let parent = t.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if !parent.is_dir() {
+            bail!("--trace {}: the folder {} does not exist", t.display(), parent.display());
+        }
+        if t.is_dir() {
+            bail!("--trace {}: expected a CSV file path, got a folder", t.display());
+        }
+    }
+    let mut trace_rows: Vec<rl::TraceRow> = Vec::new();
     let mut settings: Vec<(String, f64, f64)> = vec![];
     if sweep {
         settings.push(("none".into(), 0.0, 0.0));
@@ -179,9 +191,12 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
         let record = i == 0;
         policy = Some(p.chosen.clone());
         let seed_base = starts.seed_base(&p.cfg.rl);
-        let (rate, ret, outcomes) = rl::evaluate(&p.agent, &mut p.env, episodes, seed_base, |env, ep| {
+        let (rate, ret, outcomes) = rl::evaluate(&p.agent, &mut p.env, episodes, seed_base, |env, ep, action| {
             if record && ep == 0 {
                 frames.push(env.overlay_frame()?);
+            }
+            if record && trace.is_some() {
+                trace_rows.push(rl::TraceRow::of(env, ep, action));
             }
             Ok(())
         })?;
@@ -194,12 +209,15 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
         rows.push(rl::NoiseEvalRow { setting: name.clone(), gauss: n.gauss, drift: n.drift, success_rate: rate, mean_return: ret, outcomes: rl::OutcomeCounts::of(&outcomes) });
     }
     let policy = policy.expect("at least one setting");
+    if let Some(t) = trace {
+        crate::io::write_csv(t, &trace_rows)?;
+    }
     // The run's own record of its held-out success (for `genflow report`),
     // unless the flow was perturbed in a way the run was not trained with.
     if starts == rl::EvalStarts::HeldOut && noise.is_none() {
         rl::HeldOut { episodes, policy_frame: policy.best.as_ref().map(|b| b.frame), rows: rows.clone() }.write(dir)?;
     }
-    let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, starts, rows, gif, policy };
+    let s = EvalSummary { checkpoint: dir.display().to_string(), episodes, starts, rows, gif, trace: trace.map(|t| t.display().to_string()), policy };
     emit(&s, json, |s| {
         let which = match &s.policy.best {
             Some(b) => format!("the best policy (frame {}, {:.0}% at its training evaluation)", b.frame, 100.0 * b.success_rate),
@@ -218,6 +236,9 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
         }
         if let Some(g) = &s.gif {
             t.push_str(&format!("rollout with generated (yellow) and tracked (cyan) keypoints: {g}"));
+        }
+        if let Some(tr) = &s.trace {
+            t.push_str(&format!("\nevery decision: {tr}"));
         }
         t
     })?;

@@ -18,6 +18,7 @@ mod replay;
 pub mod results;
 mod reward;
 mod seeds;
+mod trace;
 mod train;
 
 pub use agent::{random_shift, Agent, AgentConfig, LearnerKind, UpdateMetrics};
@@ -32,5 +33,6 @@ pub use replay::{Batch, Episode, Obs, Replay};
 pub use reward::{r_delta, reward, DeltaFlow, RewardTerms};
 pub use results::{HeldOut, NoiseEvalRow, RunResult, HELDOUT_FILE, PAPER_TASKS};
 pub use policy::{chosen_policy, load_policy, read_run_config, ChosenPolicy, Policy};
+pub use trace::TraceRow;
 pub use seeds::{train_seed, EVAL_SEED_BASE, SELECT_SEED_BASE};
 pub use train::{agent_config, evaluate, make_env, step_and_update, train, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EvalStarts};

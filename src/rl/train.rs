@@ -190,19 +190,20 @@ pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64, kind: ComputeDevic
 
 /// Runs `episodes` evaluation episodes with the mean action, from the
 /// starts `seed_base`, `seed_base + 1`, ...; (success rate, mean return,
-/// how each episode ended).
-pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u64, mut on_step: impl FnMut(&mut FlowEnv, usize) -> Result<()>) -> Result<(f64, f64, Vec<EpisodeEnd>)> {
+/// how each episode ended). `on_step` sees the env after each reset (no
+/// action) and after each decision (the action taken).
+pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u64, mut on_step: impl FnMut(&mut FlowEnv, usize, Option<&[f32]>) -> Result<()>) -> Result<(f64, f64, Vec<EpisodeEnd>)> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (mut outcomes, mut ret) = (Vec::new(), 0.0);
     for j in 0..episodes {
         let seed = seed_base + j as u64;
         let mut obs = env.reset(seed, seed)?;
-        on_step(env, j)?;
+        on_step(env, j, None)?;
         let mut success = false;
         loop {
             let a = agent.act(&obs, 0.0, &mut rng);
             let out = env.step(&a)?;
-            on_step(env, j)?;
+            on_step(env, j, Some(&a))?;
             ret += out.terms.total;
             success |= out.success;
             obs = out.obs;
@@ -380,7 +381,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         times.bookkeeping_s += watch.elapsed().as_secs_f64();
         if state.frames >= next_eval || last {
             let watch = Instant::now();
-            let (rate, ret, _) = evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _| Ok(()))?;
+            let (rate, ret, _) = evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _, _| Ok(()))?;
             times.evaluations_s += watch.elapsed().as_secs_f64();
             times.evaluations += 1;
             evals.push(EvalRow { frame: state.frames, success_rate: rate, mean_return: ret });

@@ -21,6 +21,9 @@ pub const MAX_ROTATION: f64 = 0.15;
 pub const CONTROL_PERIOD: f64 = 0.1;
 /// IK solves per control period along the interpolated path.
 const WAYPOINTS: usize = 5;
+/// Largest IK residual (m, rad) of a waypoint the arm follows.
+const IK_ACCEPT_POSITION: f64 = 0.002;
+const IK_ACCEPT_ROTATION: f64 = 0.02;
 /// Box the commanded tool position stays in (world frame). The floor keeps
 /// the fingertips (2.5 cm past the tool centre point) 2 mm above the table
 /// top, so a command can never press the fingers into the table.
@@ -221,7 +224,13 @@ impl Robot for Ur5 {
                 rotation: start.rotation.slerp(&end.rotation, f),
             };
             let sol = self.ik.solve(world, &self.q_target, &waypoint);
-            self.q_target = sol.q;
+            // A waypoint the arm cannot reach is not followed: the tool stops
+            // where it last could go. Following the damped solver's
+            // compromise there tilts the tool, and a few steps on folded the
+            // arm over the table's edge with the tool 5-12 cm below its top.
+            if sol.position_error < IK_ACCEPT_POSITION && sol.rotation_error < IK_ACCEPT_ROTATION {
+                self.q_target = sol.q;
+            }
             for i in 0..6 {
                 world.data_mut().ctrl_mut()[self.actuators[i]] = self.q_target[i];
             }

@@ -1,0 +1,90 @@
+//! A per-decision record of evaluation episodes (`genflow eval --trace`):
+//! what the policy commanded and what the tool and the object did, so that a
+//! failure ("knocked over", "never grasped") can be seen step by step
+//! instead of guessed from a GIF.
+
+use serde::Serialize;
+
+use super::FlowEnv;
+
+/// One row per agent decision (and one at the reset, with no action).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct TraceRow {
+    pub episode: usize,
+    /// Environment steps taken in the episode so far.
+    pub env_step: usize,
+    /// The policy's translation and gripper command, in units of the action
+    /// bound (empty at the reset; the rotations of a full action are left
+    /// out).
+    pub act_x: Option<f32>,
+    pub act_y: Option<f32>,
+    pub act_z: Option<f32>,
+    pub act_grip: Option<f32>,
+    /// Tool centre point (m).
+    pub tool_x: f64,
+    pub tool_y: f64,
+    pub tool_z: f64,
+    /// 0 closed, 1 open.
+    pub opening: f64,
+    /// The robot touches the task's first object.
+    pub touching: bool,
+    /// The task's sub-goal (grasp or contact) holds now.
+    pub subgoal: bool,
+    /// The sub-goal has held at some step of the episode.
+    pub subgoal_seen: bool,
+    pub success: bool,
+    /// The task's first object (m), and the world z of its body z axis
+    /// (1 upright, 0 on its side).
+    pub object_x: f64,
+    pub object_y: f64,
+    pub object_z: f64,
+    pub object_upright: f64,
+    /// The object's orientation (w, x, y, z).
+    pub object_qw: f64,
+    pub object_qx: f64,
+    pub object_qy: f64,
+    pub object_qz: f64,
+    pub d_grip: f64,
+}
+
+impl TraceRow {
+    /// The state of `env` after `action` (None: just reset).
+    pub fn of(env: &FlowEnv, episode: usize, action: Option<&[f32]>) -> Self {
+        let (world, robot, task) = (env.env.world(), env.env.robot(), env.env.task());
+        let tool = robot.ee_pose(world).position;
+        let object = task.object_bodies().first().copied();
+        let (pos, upright, quat) = match object {
+            Some(b) => (world.body_pos(b), world.body_mat(b)[8], world.body_quat(b)),
+            None => ([f64::NAN; 3], f64::NAN, [f64::NAN; 4]),
+        };
+        let touching = object.is_some_and(|b| robot.touched_bodies(world).contains(&b));
+        let phase = env.env.phase();
+        let a = |i: usize| action.and_then(|a| a.get(i).copied());
+        let grip = action.and_then(|a| a.last().copied());
+        Self {
+            episode,
+            env_step: env.env.steps(),
+            act_x: a(0),
+            act_y: a(1),
+            act_z: a(2),
+            act_grip: grip,
+            tool_x: tool.x,
+            tool_y: tool.y,
+            tool_z: tool.z,
+            opening: robot.gripper_opening(world),
+            touching,
+            subgoal: phase.subgoal,
+            subgoal_seen: env.subgoal_seen(),
+            success: phase.success,
+            object_x: pos[0],
+            object_y: pos[1],
+            object_z: pos[2],
+            object_upright: upright,
+            object_qw: quat[0],
+            object_qx: quat[1],
+            object_qy: quat[2],
+            object_qz: quat[3],
+            d_grip: phase.d_grip,
+        }
+    }
+}
