@@ -362,10 +362,15 @@ fn the_best_policy_is_kept_and_eval_uses_it() {
     let col = |k: &str| header.iter().position(|&h| h == k).unwrap_or_else(|| panic!("no column {k} in {header:?}"));
     let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
     let decisions = c.rl.episode_steps.div_ceil(c.rl.action_repeat);
+    let mut returns = Vec::new();
     for ep in 0..2 {
         let mine: Vec<&Vec<&str>> = rows.iter().filter(|r| r[col("episode")] == ep.to_string()).collect();
         assert_eq!(mine.len(), 1 + decisions, "episode {ep}: a reset row and one per decision");
         assert!(mine[0][col("act_x")].is_empty() && !mine[1][col("act_x")].is_empty(), "no action at the reset, one after it");
+        // The decisions' reward terms add up to the episode's return.
+        let paid: f64 = mine[1..].iter().map(|r| ["reward_reach", "reward_subgoal", "reward_flow", "reward_success"].iter().map(|k| r[col(k)].parse::<f64>().unwrap()).sum::<f64>()).sum();
+        assert!(paid > 0.0, "episode {ep}: the approach term pays something");
+        returns.push(paid);
         assert_eq!(mine.last().unwrap()[col("env_step")], c.rl.episode_steps.to_string());
         for r in &mine {
             let f = |k: &str| r[col(k)].parse::<f64>().unwrap();
@@ -374,6 +379,10 @@ fn the_best_policy_is_kept_and_eval_uses_it() {
             assert!(f("tool_z") > 0.0 && (-1.0..=1.0).contains(&f("object_upright")) && (0.0..=1.0).contains(&f("opening")), "{r:?}");
         }
     }
+    let summary = ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "2", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(summary.trim()).unwrap();
+    let mean = v["rows"][0]["mean_return"].as_f64().unwrap();
+    assert!((mean - returns.iter().sum::<f64>() / 2.0).abs() < 1e-6 * mean.abs().max(1.0), "the trace's terms give the mean return {mean}: {returns:?}");
     // A trace into a folder that does not exist fails before the evaluation runs.
     let bad = dir.join("no-such-folder").join("trace.csv");
     let err = genflow(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1", "--trace", bad.to_str().unwrap()]);

@@ -191,12 +191,12 @@ pub fn eval_policy(dir: &Path, episodes: usize, noise: Option<(f64, f64)>, sweep
         let record = i == 0;
         policy = Some(p.chosen.clone());
         let seed_base = starts.seed_base(&p.cfg.rl);
-        let (rate, ret, outcomes) = rl::evaluate(&p.agent, &mut p.env, episodes, seed_base, |env, ep, action| {
+        let (rate, ret, outcomes) = rl::evaluate(&p.agent, &mut p.env, episodes, seed_base, |env, ep, decision| {
             if record && ep == 0 {
                 frames.push(env.overlay_frame()?);
             }
             if record && trace.is_some() {
-                trace_rows.push(rl::TraceRow::of(env, ep, action));
+                trace_rows.push(rl::TraceRow::of(env, ep, decision));
             }
             Ok(())
         })?;

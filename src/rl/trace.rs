@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use super::FlowEnv;
+use super::{FlowEnv, RewardTerms};
 
 /// One row per agent decision (and one at the reset, with no action).
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -20,6 +20,12 @@ pub struct TraceRow {
     pub act_y: Option<f32>,
     pub act_z: Option<f32>,
     pub act_grip: Option<f32>,
+    /// What the decision was paid, term by term (summed over its
+    /// environment steps; empty at the reset).
+    pub reward_reach: Option<f64>,
+    pub reward_subgoal: Option<f64>,
+    pub reward_flow: Option<f64>,
+    pub reward_success: Option<f64>,
     /// Tool centre point (m).
     pub tool_x: f64,
     pub tool_y: f64,
@@ -48,8 +54,11 @@ pub struct TraceRow {
 }
 
 impl TraceRow {
-    /// The state of `env` after `action` (None: just reset).
-    pub fn of(env: &FlowEnv, episode: usize, action: Option<&[f32]>) -> Self {
+    /// The state of `env` after a decision (its action and reward terms;
+    /// None: just reset).
+    pub fn of(env: &FlowEnv, episode: usize, decision: Option<(&[f32], &RewardTerms)>) -> Self {
+        let action = decision.map(|d| d.0);
+        let terms = decision.map(|d| d.1);
         let (world, robot, task) = (env.env.world(), env.env.robot(), env.env.task());
         let tool = robot.ee_pose(world).position;
         let object = task.object_bodies().first().copied();
@@ -68,6 +77,10 @@ impl TraceRow {
             act_y: a(1),
             act_z: a(2),
             act_grip: grip,
+            reward_reach: terms.map(|t| t.reach),
+            reward_subgoal: terms.map(|t| t.subgoal),
+            reward_flow: terms.map(|t| t.flow),
+            reward_success: terms.map(|t| t.success),
             tool_x: tool.x,
             tool_y: tool.y,
             tool_z: tool.z,

@@ -191,8 +191,9 @@ pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64, kind: ComputeDevic
 /// Runs `episodes` evaluation episodes with the mean action, from the
 /// starts `seed_base`, `seed_base + 1`, ...; (success rate, mean return,
 /// how each episode ended). `on_step` sees the env after each reset (no
-/// action) and after each decision (the action taken).
-pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u64, mut on_step: impl FnMut(&mut FlowEnv, usize, Option<&[f32]>) -> Result<()>) -> Result<(f64, f64, Vec<EpisodeEnd>)> {
+/// decision) and after each decision (the action taken and what it was
+/// paid).
+pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u64, mut on_step: impl FnMut(&mut FlowEnv, usize, Option<(&[f32], &RewardTerms)>) -> Result<()>) -> Result<(f64, f64, Vec<EpisodeEnd>)> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (mut outcomes, mut ret) = (Vec::new(), 0.0);
     for j in 0..episodes {
@@ -203,7 +204,7 @@ pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u6
         loop {
             let a = agent.act(&obs, 0.0, &mut rng);
             let out = env.step(&a)?;
-            on_step(env, j, Some(&a))?;
+            on_step(env, j, Some((&a, &out.terms)))?;
             ret += out.terms.total;
             success |= out.success;
             obs = out.obs;
