@@ -236,9 +236,9 @@ enum Command {
         /// (the run's own training starts, to see how much it overfits them).
         #[arg(long, value_enum, default_value = "held-out")]
         starts: genflow::rl::EvalStarts,
-        /// Also write every decision of every episode (the action, the tool,
-        /// the gripper, the object's pose, the phase) to this CSV file
-        /// (with `--sweep`, of the first setting).
+        /// Also write every decision of every episode (the action and its
+        /// reward terms, the tool, the gripper, the object's pose, the
+        /// phase) to this CSV file (with `--sweep`, of the first setting).
         #[arg(long)]
         trace: Option<PathBuf>,
         #[arg(long, value_enum, default_value = "flex")]

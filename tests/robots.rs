@@ -136,12 +136,7 @@ fn ur5_pressing_on_the_mug_does_not_wind_up_or_sink_it() {
     let mug = env.world().body_pos(env.task().object_bodies()[0]);
     // Over the mug with the fingers across its rim (3 cm off its axis along the
     // closing axis, world x), then straight down for 15 steps.
-    let over = [mug[0] + 0.03, mug[1], 0.2];
-    for _ in 0..25 {
-        let ee = env.robot().ee_pose(env.world()).position;
-        let a: Vec<f64> = (0..3).map(|i| ((over[i] - ee[i]) / 0.03).clamp(-1.0, 1.0)).chain([0.0, 0.0, 0.0, -1.0]).collect();
-        env.step(&a).unwrap();
-    }
+    drive_tool_toward(&mut env, [mug[0] + 0.03, mug[1], 0.2], 25);
     let mut blocked_at = 0.0;
     for _ in 0..15 {
         let info = env.step(&[0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
@@ -234,25 +229,28 @@ fn mishaps_are_detected() {
 fn ur5_stops_at_the_edge_of_its_reach() {
     use genflow::env::Env;
     let mut env = Env::new("pick-n-place", genflow::robots::RobotKind::Ur5).unwrap();
-    let drive = |env: &mut Env, goal: [f64; 3], steps: usize| -> f64 {
-        let mut lowest = f64::INFINITY;
-        for _ in 0..steps {
-            let ee = env.robot().ee_pose(env.world()).position;
-            let a: Vec<f64> = (0..3).map(|k| ((goal[k] - ee[k]) / 0.03).clamp(-1.0, 1.0)).chain([0.0, 0.0, 0.0, -1.0]).collect();
-            env.step(&a).unwrap();
-            lowest = lowest.min(env.robot().ee_pose(env.world()).position.z);
-        }
-        lowest
-    };
     for (i, goal) in [[0.95, -0.55, 0.03], [0.95, 0.55, 0.3], [0.95, 0.0, 0.3], [0.6, 0.45, 0.55], [0.7, 0.0, 0.55]].into_iter().enumerate() {
         env.reset(3 + i as u64).unwrap();
         let start = env.robot().ee_pose(env.world()).rotation;
-        let lowest = drive(&mut env, goal, 40);
+        let lowest = drive_tool_toward(&mut env, goal, 40);
         let far = env.robot().ee_pose(env.world());
         assert!(lowest > 0.02, "sent to {goal:?}: the tool dropped to z {lowest:.3}");
         assert!(far.rotation.angle_to(&start) < 3f64.to_radians(), "sent to {goal:?}: the tool tilted {:.1} degrees", far.rotation.angle_to(&start).to_degrees());
-        drive(&mut env, [0.5, 0.0, 0.2], 40);
+        drive_tool_toward(&mut env, [0.5, 0.0, 0.2], 40);
         let back = env.robot().ee_pose(env.world()).position;
         assert!((back - Vector3::new(0.5, 0.0, 0.2)).norm() < 0.01, "sent to {goal:?} and back: the tool is at {back:?}");
     }
+}
+
+/// `steps` UR5 actions that move the tool straight toward `goal` (at most
+/// 3 cm per step, rotation held, gripper open); the lowest tool height seen.
+fn drive_tool_toward(env: &mut genflow::env::Env, goal: [f64; 3], steps: usize) -> f64 {
+    let mut lowest = f64::INFINITY;
+    for _ in 0..steps {
+        let ee = env.robot().ee_pose(env.world()).position;
+        let a: Vec<f64> = (0..3).map(|k| ((goal[k] - ee[k]) / 0.03).clamp(-1.0, 1.0)).chain([0.0, 0.0, 0.0, -1.0]).collect();
+        env.step(&a).unwrap();
+        lowest = lowest.min(env.robot().ee_pose(env.world()).position.z);
+    }
+    lowest
 }
