@@ -458,7 +458,7 @@ enum BenchCommand {
         #[arg(long)]
         flow_checkpoint: Option<PathBuf>,
     },
-    /// Tracker frames/s online and offline at 128 and 256 px for 128 points.
+    /// Tracker frames/s online and offline at 128 and 256 px for 128 points, and a training step part by part.
     Tracker {
         /// Frames per measurement.
         #[arg(long, default_value_t = 32)]
@@ -466,6 +466,9 @@ enum BenchCommand {
         /// Time the paper-sized tracker instead of the config's.
         #[arg(long)]
         paper: bool,
+        /// Training steps timed part by part (on a synthetic clip source at 128 px).
+        #[arg(long, default_value_t = 10)]
+        train_steps: usize,
     },
     /// Episodes/s and frames/s of `collect` with 1 and 2 workers.
     Collect {
@@ -636,9 +639,9 @@ fn run(cli: Cli) -> Result<()> {
                     }
                     commands::rl::bench_rl(&r, &Config::paper().rl, seconds, genflow::nn::ComputeDevice::Flex, common.json)
                 }
-                BenchCommand::Tracker { frames, paper } => {
+                BenchCommand::Tracker { frames, paper, train_steps } => {
                     let t = if paper { Config::paper().tracker } else { cfg.tracker.clone() };
-                    commands::tracker::bench(&t, frames, common.json)
+                    commands::tracker::bench(&t, frames, train_steps, common.json)
                 }
                 BenchCommand::Collect { episodes, sizes } => commands::bench::collect(&cfg, episodes, &sizes, common.json).map(|_| ()),
             }

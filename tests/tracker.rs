@@ -133,8 +133,23 @@ fn train_evaluate_track_and_collect_with_a_tiny_tracker() {
         }
         assert!(e[m]["pairs"].as_u64().unwrap() > 0);
     }
+    // One task: its row is the whole evaluation.
+    assert_eq!(e["per_task"].as_array().unwrap().len(), 1);
+    assert_eq!(e["per_task"][0]["task"], "pick-n-place");
+    assert_eq!(e["per_task"][0]["episodes"], 1);
+    assert_eq!(e["per_task"][0]["learned"], e["learned"]);
+    assert_eq!(e["per_task"][0]["zero_motion"], e["zero_motion"]);
     let online = ok(&["eval", "tracker", "--checkpoint", a.to_str().unwrap(), "--dataset", d, "--online", "--frame-step", "2", "--json"]);
     assert!(online.contains("\"online\":true"), "{online}");
+
+    // bench tracker: inference rows and a training step taken apart.
+    let out = ok(&["bench", "tracker", "--config", c, "--frames", "12", "--train-steps", "1", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["inference"].as_array().unwrap().len(), 6, "{out}");
+    assert!(v["train"]["steps_per_s"].as_f64().unwrap() > 0.0, "{out}");
+    for part in ["clips", "batch", "encoder", "window", "loss", "backward", "optimiser"] {
+        assert!(v["train"]["parts"][part].as_f64().unwrap() > 0.0, "{part} in {out}");
+    }
 
     // track: a GIF of a dataset episode's frames, queries from a CSV.
     let gif = dir.join("frames.gif");

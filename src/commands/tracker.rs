@@ -11,6 +11,7 @@ use crate::nn::ComputeDevice;
 use crate::tracker::eval::with_stride;
 use crate::tracker::video::{read_queries, read_video, write_tracks_gif};
 use crate::tracker::metrics::TapVidMetrics;
+use crate::tracker::data::TrackingEpisode;
 use crate::tracker::model::TrackerNet;
 use crate::tracker::{track_offline, track_online, Query, TrackPoint, TrackerConfig, TrackerRun};
 
@@ -71,8 +72,23 @@ pub fn eval_tracker(checkpoint: &Path, dataset: &Path, frame_step: usize, online
             s.gif,
             row("learned", &s.learned),
             row("zero motion", &s.zero_motion)
-        )
+        ) + &per_task(&s.per_task)
     })
+}
+
+/// Per-task rows, when the episodes hold more than one task.
+fn per_task(tasks: &[crate::tracker::eval::TaskEval]) -> String {
+    if tasks.len() < 2 {
+        return String::new();
+    }
+    let mut out = String::from("\nper task (learned / zero motion):");
+    for t in tasks {
+        out += &format!(
+            "\n  {:<14} {:>3} episodes  delta_avg {:>5.1} / {:>5.1}  OA {:>5.1} / {:>5.1}  AJ {:>5.1} / {:>5.1}",
+            t.task, t.episodes, t.learned.delta_avg, t.zero_motion.delta_avg, t.learned.occlusion_accuracy, t.zero_motion.occlusion_accuracy, t.learned.average_jaccard, t.zero_motion.average_jaccard
+        );
+    }
+    out
 }
 
 #[derive(Serialize)]
@@ -147,7 +163,7 @@ struct BenchRow {
 /// at every frame (what RL runs), at 128 and 256 px for 128 points. The
 /// weights do not change the cost, so an untrained net of the config's
 /// size runs on a synthetic video (a textured square moving across noise).
-pub fn bench(cfg: &TrackerConfig, frames: usize, json: bool) -> Result<()> {
+pub fn bench(cfg: &TrackerConfig, frames: usize, train_steps: usize, json: bool) -> Result<()> {
     let dev = crate::nn::device(ComputeDevice::Flex, 0)?;
     let net = TrackerNet::new(&cfg.model, &dev);
     let m = &cfg.model;
@@ -165,10 +181,60 @@ pub fn bench(cfg: &TrackerConfig, frames: usize, json: bool) -> Result<()> {
             rows.push(BenchRow { size, mode, points: 128, frames_per_s: frames as f64 / t0.elapsed().as_secs_f64() });
         }
     }
-    emit(&rows, json, |rows| {
-        let lines: Vec<String> = rows.iter().map(|r| format!("  {:>4} px  {:<17} {} points  {:>7.1} frames/s", r.size, r.mode, r.points, r.frames_per_s)).collect();
-        format!("tracker (window {}, stride {}, {} iterations), {frames} frames:\n{}", m.window, m.stride, m.iterations, lines.join("\n"))
+    let episode = synthetic_episode(128, frames.max(3 * m.window));
+    let (steps_per_s, parts) = crate::tracker::train::profile_steps(cfg, std::slice::from_ref(&episode), train_steps, 0)?;
+    let report = BenchReport { inference: rows, train: TrainBench { size: 128, batch: cfg.batch, points: cfg.points, steps: train_steps, steps_per_s, parts } };
+    emit(&report, json, |r| {
+        let lines: Vec<String> = r.inference.iter().map(|r| format!("  {:>4} px  {:<17} {} points  {:>7.1} frames/s", r.size, r.mode, r.points, r.frames_per_s)).collect();
+        let t = &r.train;
+        let p = &t.parts;
+        let total = p.total();
+        let part = |name: &str, x: f64| format!("    {name:<10} {:>7.1} ms  {:>4.0}%", 1e3 * x, 100.0 * x / total);
+        let parts = [part("clips", p.clips), part("batch", p.batch), part("encoder", p.encoder), part("window", p.window), part("loss", p.loss), part("backward", p.backward), part("optimiser", p.optimiser)];
+        format!(
+            "tracker (window {}, stride {}, {} iterations), {frames} frames:\n{}\ntraining at {} px, batch {} x {} points, {} steps: {:.2} steps/s, per step:\n{}",
+            m.window,
+            m.stride,
+            m.iterations,
+            lines.join("\n"),
+            t.size,
+            t.batch,
+            t.points,
+            t.steps,
+            t.steps_per_s,
+            parts.join("\n")
+        )
     })
+}
+
+#[derive(Serialize)]
+struct TrainBench {
+    size: usize,
+    batch: usize,
+    points: usize,
+    steps: usize,
+    steps_per_s: f64,
+    /// Mean seconds per step in each part.
+    parts: crate::tracker::train::StepTimes,
+}
+
+#[derive(Serialize)]
+struct BenchReport {
+    inference: Vec<BenchRow>,
+    train: TrainBench,
+}
+
+/// `synthetic_video` with its true tracks: a 32 x 32 grid over the frame,
+/// the points on the square moving with it one pixel a frame.
+fn synthetic_episode(size: usize, frames: usize) -> TrackingEpisode {
+    let video = synthetic_video(size, frames);
+    let grid: Vec<[f32; 2]> = (0..32 * 32).map(|k| [((k % 32) * size / 32 + size / 64) as f32, ((k / 32) * size / 32 + size / 64) as f32]).collect();
+    let on_square = |p: &[f32; 2]| (p[0] as isize - (size / 4) as isize).unsigned_abs() < size / 8 && (p[1] as isize - (size / 2) as isize).unsigned_abs() < size / 8;
+    let object_points: Vec<usize> = (0..grid.len()).filter(|&k| on_square(&grid[k])).collect();
+    let tracks = (0..frames)
+        .map(|t| grid.iter().enumerate().map(|(k, p)| TrackPoint { u: p[0] + if object_points.contains(&k) { t as f32 } else { 0.0 }, v: p[1], visible: true }).collect())
+        .collect();
+    TrackingEpisode { size, frames: video.concat(), tracks, object_points, name: "synthetic".into() }
 }
 
 fn synthetic_video(size: usize, frames: usize) -> Vec<Vec<u8>> {

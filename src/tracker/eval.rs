@@ -31,7 +31,18 @@ pub struct TrackerEval {
     pub gif: String,
     pub learned: TapVidMetrics,
     pub zero_motion: TapVidMetrics,
+    /// The same per task, in the order the tasks first appear.
+    pub per_task: Vec<TaskEval>,
     pub frames_per_s: f64,
+}
+
+/// One task's share of an evaluation.
+#[derive(Clone, Debug, Serialize)]
+pub struct TaskEval {
+    pub task: String,
+    pub episodes: usize,
+    pub learned: TapVidMetrics,
+    pub zero_motion: TapVidMetrics,
 }
 
 /// TAP-Vid metrics of the learned tracker on held-out episodes (or every
@@ -55,6 +66,8 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, frame_step: usize, online: bo
     }
     let m = &with_stride(&run, stride)?;
     let (mut learned, mut zero) = (TapVidCounts::default(), TapVidCounts::default());
+    // Per task: (task, episodes, learned, zero motion).
+    let mut tasks: Vec<(String, usize, TapVidCounts, TapVidCounts)> = vec![];
     let (mut frames_tracked, mut seconds, mut points) = (0usize, 0.0f64, 0usize);
     let bar = report.bar(episodes.len() as u64, "eval tracker");
     let gif = checkpoint.join(if same { "eval_tracker.gif" } else { "eval_tracker_other.gif" });
@@ -81,7 +94,19 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, frame_step: usize, online: bo
             write_comparison_gif(&gif, &video, ep.size, &truth, &pred)?;
         }
         let qxy: Vec<[f32; 2]> = queries.iter().map(|q| q.xy).collect();
-        zero.add(&truth, &zero_motion_tracks(&truth, &qxy), &qf, ep.size as f32);
+        let still = zero_motion_tracks(&truth, &qxy);
+        zero.add(&truth, &still, &qf, ep.size as f32);
+        let task = &ds.manifest.episodes[i].task;
+        let k = match tasks.iter().position(|t| &t.0 == task) {
+            Some(k) => k,
+            None => {
+                tasks.push((task.clone(), 0, TapVidCounts::default(), TapVidCounts::default()));
+                tasks.len() - 1
+            }
+        };
+        tasks[k].1 += 1;
+        tasks[k].2.add(&truth, &pred, &qf, ep.size as f32);
+        tasks[k].3.add(&truth, &still, &qf, ep.size as f32);
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -97,6 +122,7 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, frame_step: usize, online: bo
         gif: gif.display().to_string(),
         learned: learned.metrics(),
         zero_motion: zero.metrics(),
+        per_task: tasks.into_iter().map(|(task, episodes, l, z)| TaskEval { task, episodes, learned: l.metrics(), zero_motion: z.metrics() }).collect(),
         frames_per_s: frames_tracked as f64 / seconds.max(1e-9),
     })
 }

@@ -10,7 +10,7 @@
 use anyhow::{bail, Context, Result};
 use burn::module::Module;
 use burn::optim::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
@@ -125,9 +125,18 @@ fn batch(clips: &[Clip], cfg: &TrackerConfig, size: usize, device: &Device) -> B
 
 /// Runs the net on a batch: encodes the S + 1 frames of every clip, takes
 /// the query features from the first, the window from the rest.
-fn forward(net: &TrackerNet, mut batch: Batch) -> (WindowOutput, Batch) {
+fn forward(net: &TrackerNet, batch: Batch) -> (WindowOutput, Batch) {
+    forward_timed(net, batch, &mut StepTimes::default())
+}
+
+/// `forward`, adding the encoder's and the window's seconds to `times`
+/// (the backend runs eagerly, so a clock around each part times it).
+fn forward_timed(net: &TrackerNet, mut batch: Batch, times: &mut StepTimes) -> (WindowOutput, Batch) {
     let (b, s) = (batch.input.b, batch.input.s);
+    let clock = Instant::now();
     let feats = net.encoder.forward(batch.frames.clone());
+    times.encoder += clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
     let [_, c, h, w] = feats.dims();
     let feats = feats.reshape([b, s + 1, c, h, w]);
     let query_maps = feats.clone().slice([0..b, 0..1, 0..c, 0..h, 0..w]).reshape([b, c, h, w]);
@@ -141,7 +150,99 @@ fn forward(net: &TrackerNet, mut batch: Batch) -> (WindowOutput, Batch) {
             m.reshape([b, s, c, h, w])
         })
         .collect();
-    (net.forward_window(&pyramid, &batch.input), batch)
+    let out = net.forward_window(&pyramid, &batch.input);
+    times.window += clock.elapsed().as_secs_f64();
+    (out, batch)
+}
+
+/// Seconds one training step spent in each part.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StepTimes {
+    /// Cutting and jittering the clips.
+    pub clips: f64,
+    /// Building the batch's tensors.
+    pub batch: f64,
+    /// The CNN on the S + 1 frames of every clip.
+    pub encoder: f64,
+    /// The pyramid, the correlations and the transformer's iterations.
+    pub window: f64,
+    pub loss: f64,
+    /// Gradients of everything above.
+    pub backward: f64,
+    /// AdamW with clipping.
+    pub optimiser: f64,
+}
+
+impl StepTimes {
+    pub fn total(&self) -> f64 {
+        self.clips + self.batch + self.encoder + self.window + self.loss + self.backward + self.optimiser
+    }
+}
+
+/// The clips of training step `step`: episodes drawn by a generator seeded
+/// by the run's seed and the step alone, so that a resumed run draws the same.
+fn step_clips(train_eps: &[TrackingEpisode], cfg: &TrackerConfig, seed: u64, step: usize) -> Vec<Clip> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7ac6_0000_0000 ^ step as u64);
+    let mut clips = Vec::with_capacity(cfg.batch);
+    while clips.len() < cfg.batch {
+        let e = &train_eps[rng.random_range(0..train_eps.len())];
+        if let Some(c) = sample_clip(e, cfg, &mut rng) {
+            clips.push(c);
+        }
+    }
+    clips
+}
+
+/// One optimiser step of training step `step`; returns the net and the loss.
+#[allow(clippy::too_many_arguments)]
+fn train_step(net: TrackerNet, opt: &mut ModuleOptimizer, train_eps: &[TrackingEpisode], cfg: &TrackerConfig, size: usize, seed: u64, step: usize, device: &Device, times: &mut StepTimes) -> (TrackerNet, f64) {
+    let clock = Instant::now();
+    let clips = step_clips(train_eps, cfg, seed, step);
+    times.clips += clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let b = batch(&clips, cfg, size, device);
+    times.batch += clock.elapsed().as_secs_f64();
+    let (out, b) = forward_timed(&net, b, times);
+    let clock = Instant::now();
+    let l = loss(&out, &b, cfg);
+    let value = l.clone().into_scalar::<f32>() as f64;
+    times.loss += clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let grads = GradientsParams::from_grads(l.backward(), &net);
+    times.backward += clock.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let net = opt.step(learning_rate(cfg, step), net, grads);
+    times.optimiser += clock.elapsed().as_secs_f64();
+    (net, value)
+}
+
+/// Times `steps` training steps of a fresh net on `episodes` (the same
+/// steps `train` takes): steps/s and the mean seconds per part.
+pub fn profile_steps(cfg: &TrackerConfig, episodes: &[TrackingEpisode], steps: usize, seed: u64) -> Result<(f64, StepTimes)> {
+    if episodes.is_empty() || steps == 0 {
+        bail!("profiling the tracker's training needs at least one episode and one step");
+    }
+    let device = crate::nn::device(crate::nn::ComputeDevice::Flex, seed)?;
+    let ad = device.autodiff();
+    let size = episodes[0].size;
+    let mut net = with_stable_ids(TrackerNet::new(&cfg.model, &ad), "tracker");
+    let mut opt = optimiser(cfg);
+    // One step unmeasured: first-touch allocations.
+    let mut scratch = StepTimes::default();
+    (net, _) = train_step(net, &mut opt, episodes, cfg, size, seed, 0, &ad, &mut scratch);
+    let mut times = StepTimes::default();
+    let t0 = Instant::now();
+    for step in 1..=steps {
+        (net, _) = train_step(net, &mut opt, episodes, cfg, size, seed, step, &ad, &mut times);
+    }
+    let rate = steps as f64 / t0.elapsed().as_secs_f64();
+    let n = steps as f64;
+    let mean = StepTimes { clips: times.clips / n, batch: times.batch / n, encoder: times.encoder / n, window: times.window / n, loss: times.loss / n, backward: times.backward / n, optimiser: times.optimiser / n };
+    Ok((rate, mean))
+}
+
+fn optimiser(cfg: &TrackerConfig) -> ModuleOptimizer {
+    AdamWConfig::new().with_weight_decay(cfg.weight_decay).with_grad_clipping(Some(GradientClippingConfig::Norm(1.0))).init()
 }
 
 /// The training loss: gamma-weighted L1 (in stride-4 cells) over the
@@ -259,7 +360,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     let weights = dir.join("tracker.safetensors");
     // Ids from paths, so that the saved AdamW moments find their parameters on resume.
     let mut net = with_stable_ids(TrackerNet::new(&cfg.model, &ad), "tracker");
-    let mut opt = AdamWConfig::new().with_weight_decay(cfg.weight_decay).with_grad_clipping(Some(GradientClippingConfig::Norm(1.0))).init();
+    let mut opt = optimiser(cfg);
     if state.step > 0 {
         load_module(&mut net, &weights).context("the tracker to continue from")?;
         opt = load_optimizer(opt, &dir.join(OPTIMIZER_FILE)).context("the tracker to continue from")?;
@@ -271,22 +372,12 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     let (t0, start, seconds0) = (Instant::now(), state.step, state.seconds);
     let mut recent = std::mem::take(&mut state.recent_losses);
     for step in state.step..cfg.steps {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7ac6_0000_0000 ^ step as u64);
-        let mut clips = Vec::with_capacity(cfg.batch);
-        while clips.len() < cfg.batch {
-            let e = &train_eps[rng.random_range(0..train_eps.len())];
-            if let Some(c) = sample_clip(e, cfg, &mut rng) {
-                clips.push(c);
-            }
-        }
-        let (out, b) = forward(&net, batch(&clips, cfg, size, &ad));
-        let l = loss(&out, &b, cfg);
-        let value = l.clone().into_scalar::<f32>() as f64;
+        // A non-finite loss stops the run before anything of this step is saved.
+        let value;
+        (net, value) = train_step(net, &mut opt, &train_eps, cfg, size, seed, step, &ad, &mut StepTimes::default());
         if !value.is_finite() {
             bail!("the tracker loss became {value} at step {step}; stopped. The last good checkpoint is in {}", dir.display());
         }
-        let grads = GradientsParams::from_grads(l.backward(), &net);
-        net = opt.step(learning_rate(cfg, step), net, grads);
         recent.push(value);
         let done = step + 1;
         bar.set_position(done as u64);
