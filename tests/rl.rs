@@ -377,6 +377,8 @@ fn the_best_policy_is_kept_and_eval_uses_it() {
             let q = [f("object_qw"), f("object_qx"), f("object_qy"), f("object_qz")];
             assert!((q.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-6, "a unit quaternion: {q:?}");
             assert!(f("tool_z") > 0.0 && (-1.0..=1.0).contains(&f("object_upright")) && (0.0..=1.0).contains(&f("opening")), "{r:?}");
+            // Pick-n-place's goal: the plate, inside its sampling range and on the table.
+            assert!((0.42..0.65).contains(&f("goal_x")) && (0.24..0.32).contains(&f("goal_y")) && (0.0..0.05).contains(&f("goal_z")), "{r:?}");
         }
     }
     let summary = ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "2", "--json"]);

@@ -50,6 +50,10 @@ pub struct TraceRow {
     pub object_qx: f64,
     pub object_qy: f64,
     pub object_qz: f64,
+    /// Where the task wants the object (pick-n-place: the plate's centre; NaN where the task has no one place), m.
+    pub goal_x: f64,
+    pub goal_y: f64,
+    pub goal_z: f64,
     pub d_grip: f64,
 }
 
@@ -66,6 +70,7 @@ impl TraceRow {
             Some(b) => (world.body_pos(b), world.body_mat(b)[8], world.body_quat(b)),
             None => ([f64::NAN; 3], f64::NAN, [f64::NAN; 4]),
         };
+        let goal = task.goal_position(world).unwrap_or([f64::NAN; 3]);
         let touching = object.is_some_and(|b| robot.touched_bodies(world).contains(&b));
         let phase = env.env.phase();
         let a = |i: usize| action.and_then(|a| a.get(i).copied());
@@ -97,6 +102,9 @@ impl TraceRow {
             object_qx: quat[1],
             object_qy: quat[2],
             object_qz: quat[3],
+            goal_x: goal[0],
+            goal_y: goal[1],
+            goal_z: goal[2],
             d_grip: phase.d_grip,
         }
     }

@@ -125,6 +125,11 @@ pub trait Task: Send {
             .collect()
     }
     fn phase(&self, world: &World, robot: &dyn Robot) -> Phase;
+    /// Where the object is to end, where the task has one place for it
+    /// (pick-n-place: the plate's centre), for `eval --trace`.
+    fn goal_position(&self, _world: &World) -> Option<[f64; 3]> {
+        None
+    }
     /// The parts of the success test that fail now, by name (for `genflow
     /// eval`'s account of failed episodes); empty where the task does not
     /// break its test down.

@@ -103,6 +103,10 @@ impl Task for PickNPlace {
         &self.objects
     }
 
+    fn goal_position(&self, world: &World) -> Option<[f64; 3]> {
+        Some(world.body_pos(self.plate))
+    }
+
     fn phase(&self, world: &World, robot: &dyn Robot) -> Phase {
         let t = self.tests(world, robot);
         Phase { d_grip: t.d_grip, subgoal: t.grasped, success: t.near && t.resting && t.standing && !t.grasped }
