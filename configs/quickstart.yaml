@@ -91,6 +91,7 @@ rl:
   tracker: oracle
   tracker_checkpoint: null
   image_size: 128          # frames for the flow model and the tracker
+  camera: null             # the view of the flow, tracker and reward (null: the task's own, `overview` on the tabletop; `top`: straight down)
   pixels_size: 84
   # c: R_delta reaches 0 at 0.32 image widths (0.25: half a width; the sphere's held-out success 32% -> 50%, docs/results/rl-pick-n-place.md). success: the paper's 1.0 equals the best
   # shaped step (alpha + beta), so releasing the mug on the plate was barely worth it.

@@ -96,6 +96,11 @@ impl Env {
     pub fn camera_id(&self) -> usize {
         self.camera
     }
+    /// Renders and projects through the scene's camera `name` from now on.
+    pub fn use_camera(&mut self, name: &str) -> Result<()> {
+        self.camera = self.world.camera_id(name)?;
+        Ok(())
+    }
     pub fn steps(&self) -> usize {
         self.steps
     }

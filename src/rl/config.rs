@@ -209,6 +209,10 @@ pub struct RlConfig {
     /// `model` (default) or `expert` (see `FlowSource`).
     #[serde(default)]
     pub flow_source: FlowSource,
+    /// The camera the flow, the tracker and the reward see (null: the
+    /// task's own); the flow model must have been trained on the same view.
+    #[serde(default)]
+    pub camera: Option<String>,
     pub tracker: TrackerKind,
     pub tracker_checkpoint: Option<PathBuf>,
     /// Image size of rendered frames for the flow model and the tracker.

@@ -12,7 +12,7 @@
 //! over the action repeat. Episodes run to `episode_steps` (time limit
 //! only): success is reported, and rewarded, in every step it holds.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use image::{Rgb, RgbImage};
 use std::collections::HashMap;
 use std::rc::Rc;
@@ -135,7 +135,10 @@ impl FlowEnv {
         if needs_flow && generator.is_none() {
             bail!("rl.flow_checkpoint: reward '{}' with observation '{}' needs a trained flow model", cfg.reward.name(), cfg.obs.name());
         }
-        let env = Env::new(&cfg.task, cfg.robot)?;
+        let mut env = Env::new(&cfg.task, cfg.robot)?;
+        if let Some(name) = &cfg.camera {
+            env.use_camera(name).with_context(|| format!("rl.camera: {name}"))?;
+        }
         let size = generator.as_ref().map(|g| g.image_size()).unwrap_or(cfg.image_size);
         let renderer = env.renderer(size)?;
         let pixels = if cfg.obs == ObsKind::Pixels { Some(env.renderer(cfg.pixels_size)?) } else { None };
@@ -249,7 +252,11 @@ impl FlowEnv {
 
     fn expert_env(&mut self) -> Result<&mut Env> {
         if self.expert_env.is_none() {
-            self.expert_env = Some(Env::new(&self.cfg.task, self.cfg.robot)?);
+            let mut expert = Env::new(&self.cfg.task, self.cfg.robot)?;
+            if let Some(name) = &self.cfg.camera {
+                expert.use_camera(name)?;
+            }
+            self.expert_env = Some(expert);
         }
         Ok(self.expert_env.as_mut().expect("made above"))
     }

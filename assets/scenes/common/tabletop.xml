@@ -44,6 +44,9 @@
     <!-- genflow's default task camera: the same fovy, further back, so that
          every task's object and goal ranges and the robot are in view. -->
     <camera name="overview" pos="1.45 -0.04 0.80" xyaxes="0 1 0 -0.6441 0 0.7649" fovy="42.5"/>
+    <!-- Straight down over the tabletop tasks' object and goal ranges: the
+         image holds the table's x and y and no height (`rl.camera: top`). -->
+    <camera name="top" pos="0.58 0.08 1.05" xyaxes="0 1 0 -1 0 0" fovy="42.5"/>
     <!-- A small marker for camera tests; hidden in group 5 unless shown. -->
     <body name="marker" mocap="true" pos="0.55 0 0.1">
       <geom name="marker" type="sphere" size="0.012" rgba="1 0 1 1" contype="0" conaffinity="0" group="5"/>
