@@ -443,6 +443,35 @@ fn the_expert_flow_source_is_the_experts_own_rollout() {
 }
 
 #[test]
+fn the_top_camera_sees_the_table_from_above() {
+    // `rl.camera: top` looks straight down with world +y to the image's
+    // right and world +x down the image: the expert's flow of the carry has
+    // the signs of the mug's motion in y and x.
+    let mut env = expert_flow_env_with(|c| c.camera = Some("top".into()));
+    env.reset(7, 0).unwrap();
+    let mug = env.env.task().object_bodies()[0];
+    let start = env.env.world().body_pos(mug);
+    replay_expert(&mut env, 7);
+    let end = env.env.world().body_pos(mug);
+    let (dx, dy) = (end[0] - start[0], end[1] - start[1]);
+    let flow = env.flow().unwrap();
+    let t = flow.delta(flow.frames() - 1, env.image_size() as f64).translation;
+    assert!(dx.abs() > 0.02 && dy.abs() > 0.02, "start 7 carries the mug in x and y: {dx}, {dy}");
+    assert!(t[0].signum() == dy.signum() && t[1].signum() == dx.signum(), "image motion {t:?} for world motion ({dx}, {dy})");
+    // From above, x and y are scaled alike; the default view foreshortens x.
+    let world = dx.abs() / dy.abs();
+    let top = t[1].abs() / t[0].abs();
+    assert!((top / world - 1.0).abs() < 0.1, "from above the image's aspect of the carry is {top}, the world's {world}");
+    let mut tilted = expert_flow_env_with(|_| {});
+    replay_expert(&mut tilted, 7);
+    let f = tilted.flow().unwrap();
+    let o = f.delta(f.frames() - 1, tilted.image_size() as f64).translation;
+    assert!(o[1].abs() / o[0].abs() < 0.85 * world, "the task's own camera foreshortens x: {o:?} against {world}");
+    let gap = env.observed_delta().squared_distance(&flow.delta(flow.frames() - 1, env.image_size() as f64)).sqrt();
+    assert!(gap < 1e-3, "the replayed expert ends {gap} image widths from its own flow's end");
+}
+
+#[test]
 fn the_subgoal_clock_waits_at_the_flows_onset_until_the_grasp() {
     let mut env = expert_flow_env(FlowClock::Subgoal);
     // A robot that stays put never takes the mug: the clock stops where the flow starts to move.
@@ -598,6 +627,13 @@ fn bad_rl_input_gets_clear_errors() {
     std::fs::write(&bad, serde_json::to_string(&t).unwrap()).unwrap();
     let out = genflow(&["train-rl", "--config", bad.to_str().unwrap(), "--out", o.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("rl.discount"));
+    // A camera the scene does not have is named, and nothing is written.
+    let flow = flow_model().to_str().unwrap().to_string();
+    let cam = dir.join("camera");
+    let out = genflow(&["train-rl", "--config", c, "--flow-checkpoint", &flow, "--set", "rl.camera=nowhere", "--out", cam.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("rl.camera") && err.contains("nowhere"), "{err}");
+    assert!(!cam.exists(), "a refused run wrote {}", cam.display());
     let mut t = tiny();
     t.rl.demo_resets = 1.5;
     std::fs::write(&bad, serde_json::to_string(&t).unwrap()).unwrap();
