@@ -88,6 +88,7 @@ rl:
   flow_checkpoint: null    # a train-flow run (pipeline: the run it just trained)
   ddim_steps: 10           # DDIM steps of the reward's flows (0: the flow model's own)
   train_starts: 64         # distinct training starts, each with its flow made once (0: fresh every episode)
+  train_start_base: 0      # reset seed of the first training start (another base: another draw of the same starts' distribution)
   tracker: oracle
   tracker_checkpoint: null
   image_size: 128          # frames for the flow model and the tracker

@@ -206,6 +206,11 @@ pub struct RlConfig {
     /// Distinct initial conditions of training, each with its generated
     /// flow made once (0: a fresh seeded reset and flow every episode).
     pub train_starts: usize,
+    /// The reset seed of the first training start (the starts are
+    /// `train_start_base .. + train_starts`), to train on another draw of
+    /// the same distribution.
+    #[serde(default)]
+    pub train_start_base: u64,
     /// `model` (default) or `expert` (see `FlowSource`).
     #[serde(default)]
     pub flow_source: FlowSource,
@@ -335,6 +340,9 @@ impl RlConfig {
             if v == 0 {
                 bail!("{key}: expected at least 1, got 0");
             }
+        }
+        if self.train_start_base + self.train_starts as u64 > super::seeds::FRESH_SEED_BASE {
+            bail!("rl.train_start_base: expected the training starts to end by reset seed {} (fresh starts and evaluations use the seeds above), got {} + {}", super::seeds::FRESH_SEED_BASE, self.train_start_base, self.train_starts);
         }
         if !KEYPOINT_CHOICES.contains(&self.keypoints) {
             bail!("rl.keypoints: expected 32, 64 or 128 (the paper's keypoint ablation), got {}", self.keypoints);

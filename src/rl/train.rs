@@ -38,8 +38,8 @@ pub enum EvalStarts {
     /// Starts no training episode saw (reset seeds from `EVAL_SEED_BASE`).
     #[default]
     HeldOut,
-    /// The run's own training starts (0, 1, ... of `train_starts`; with
-    /// fresh starts, the first training episodes' ones).
+    /// The run's own training starts (`train_start_base` on, `train_starts`
+    /// of them; with fresh starts, the first training episodes' ones).
     Training,
 }
 
@@ -48,7 +48,7 @@ impl EvalStarts {
     pub fn seed_base(self, cfg: &RlConfig) -> u64 {
         match self {
             EvalStarts::HeldOut => EVAL_SEED_BASE,
-            EvalStarts::Training if cfg.train_starts > 0 => 0,
+            EvalStarts::Training if cfg.train_starts > 0 => cfg.train_start_base,
             EvalStarts::Training => FRESH_SEED_BASE,
         }
     }
