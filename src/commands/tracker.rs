@@ -232,7 +232,7 @@ fn synthetic_episode(size: usize, frames: usize) -> TrackingEpisode {
     let on_square = |p: &[f32; 2]| (p[0] as isize - (size / 4) as isize).unsigned_abs() < size / 8 && (p[1] as isize - (size / 2) as isize).unsigned_abs() < size / 8;
     let object_points: Vec<usize> = (0..grid.len()).filter(|&k| on_square(&grid[k])).collect();
     let tracks = (0..frames)
-        .map(|t| grid.iter().enumerate().map(|(k, p)| TrackPoint { u: p[0] + if object_points.contains(&k) { t as f32 } else { 0.0 }, v: p[1], visible: true }).collect())
+        .map(|t| grid.iter().map(|p| TrackPoint { u: p[0] + if on_square(p) { t as f32 } else { 0.0 }, v: p[1], visible: true }).collect())
         .collect();
     TrackingEpisode { size, frames: video.concat(), tracks, object_points, name: "synthetic".into() }
 }

@@ -129,16 +129,22 @@ pub struct FlowEnv {
     grip_command: f32,
 }
 
+/// The task's env, rendering and projecting through `rl.camera` when set.
+fn task_env(cfg: &RlConfig) -> Result<Env> {
+    let mut env = Env::new(&cfg.task, cfg.robot)?;
+    if let Some(name) = &cfg.camera {
+        env.use_camera(name).with_context(|| format!("rl.camera: {name}"))?;
+    }
+    Ok(env)
+}
+
 impl FlowEnv {
     pub fn new(cfg: &RlConfig, generator: Option<Rc<FlowGenerator>>) -> Result<Self> {
         let needs_flow = cfg.reward == RewardKind::Genflow || matches!(cfg.obs, ObsKind::Flow | ObsKind::Keypoints);
         if needs_flow && generator.is_none() {
             bail!("rl.flow_checkpoint: reward '{}' with observation '{}' needs a trained flow model", cfg.reward.name(), cfg.obs.name());
         }
-        let mut env = Env::new(&cfg.task, cfg.robot)?;
-        if let Some(name) = &cfg.camera {
-            env.use_camera(name).with_context(|| format!("rl.camera: {name}"))?;
-        }
+        let env = task_env(cfg)?;
         let size = generator.as_ref().map(|g| g.image_size()).unwrap_or(cfg.image_size);
         let renderer = env.renderer(size)?;
         let pixels = if cfg.obs == ObsKind::Pixels { Some(env.renderer(cfg.pixels_size)?) } else { None };
@@ -252,11 +258,7 @@ impl FlowEnv {
 
     fn expert_env(&mut self) -> Result<&mut Env> {
         if self.expert_env.is_none() {
-            let mut expert = Env::new(&self.cfg.task, self.cfg.robot)?;
-            if let Some(name) = &self.cfg.camera {
-                expert.use_camera(name)?;
-            }
-            self.expert_env = Some(expert);
+            self.expert_env = Some(task_env(&self.cfg)?);
         }
         Ok(self.expert_env.as_mut().expect("made above"))
     }

@@ -45,6 +45,15 @@ pub struct TaskEval {
     pub zero_motion: TapVidMetrics,
 }
 
+/// One task's counts while an evaluation runs.
+#[derive(Default)]
+struct TaskCounts {
+    task: String,
+    episodes: usize,
+    learned: TapVidCounts,
+    zero: TapVidCounts,
+}
+
 /// TAP-Vid metrics of the learned tracker on held-out episodes (or every
 /// episode of a dataset it did not train on), beside zero motion. Queries:
 /// each episode's filtered object points in its first frame.
@@ -65,9 +74,8 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, frame_step: usize, online: bo
         bail!("{}: no episodes to evaluate (the run held none out of its own dataset)", dataset.display());
     }
     let m = &with_stride(&run, stride)?;
-    let (mut learned, mut zero) = (TapVidCounts::default(), TapVidCounts::default());
-    // Per task: (task, episodes, learned, zero motion).
-    let mut tasks: Vec<(String, usize, TapVidCounts, TapVidCounts)> = vec![];
+    // Per task, in the order the tasks first appear; the totals merge them.
+    let mut tasks: Vec<TaskCounts> = vec![];
     let (mut frames_tracked, mut seconds, mut points) = (0usize, 0.0f64, 0usize);
     let bar = report.bar(episodes.len() as u64, "eval tracker");
     let gif = checkpoint.join(if same { "eval_tracker.gif" } else { "eval_tracker_other.gif" });
@@ -88,28 +96,31 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, frame_step: usize, online: bo
         frames_tracked += frames.len();
         points += pts.len();
         let qf = vec![0; pts.len()];
-        learned.add(&truth, &pred, &qf, ep.size as f32);
+        let task = &ds.manifest.episodes[i].task;
+        let k = match tasks.iter().position(|t| &t.task == task) {
+            Some(k) => k,
+            None => {
+                tasks.push(TaskCounts { task: task.clone(), ..Default::default() });
+                tasks.len() - 1
+            }
+        };
+        let counts = &mut tasks[k];
+        counts.episodes += 1;
+        counts.learned.add(&truth, &pred, &qf, ep.size as f32);
         if n == 0 {
             let video: Vec<Vec<u8>> = frames.iter().map(|f| f.to_vec()).collect();
             write_comparison_gif(&gif, &video, ep.size, &truth, &pred)?;
         }
         let qxy: Vec<[f32; 2]> = queries.iter().map(|q| q.xy).collect();
-        let still = zero_motion_tracks(&truth, &qxy);
-        zero.add(&truth, &still, &qf, ep.size as f32);
-        let task = &ds.manifest.episodes[i].task;
-        let k = match tasks.iter().position(|t| &t.0 == task) {
-            Some(k) => k,
-            None => {
-                tasks.push((task.clone(), 0, TapVidCounts::default(), TapVidCounts::default()));
-                tasks.len() - 1
-            }
-        };
-        tasks[k].1 += 1;
-        tasks[k].2.add(&truth, &pred, &qf, ep.size as f32);
-        tasks[k].3.add(&truth, &still, &qf, ep.size as f32);
+        tasks[k].zero.add(&truth, &zero_motion_tracks(&truth, &qxy), &qf, ep.size as f32);
         bar.inc(1);
     }
     bar.finish_and_clear();
+    let (mut learned, mut zero) = (TapVidCounts::default(), TapVidCounts::default());
+    for t in &tasks {
+        learned.merge(&t.learned);
+        zero.merge(&t.zero);
+    }
     Ok(TrackerEval {
         checkpoint: checkpoint.display().to_string(),
         dataset: dataset.display().to_string(),
@@ -122,7 +133,7 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, frame_step: usize, online: bo
         gif: gif.display().to_string(),
         learned: learned.metrics(),
         zero_motion: zero.metrics(),
-        per_task: tasks.into_iter().map(|(task, episodes, l, z)| TaskEval { task, episodes, learned: l.metrics(), zero_motion: z.metrics() }).collect(),
+        per_task: tasks.into_iter().map(|t| TaskEval { task: t.task, episodes: t.episodes, learned: t.learned.metrics(), zero_motion: t.zero.metrics() }).collect(),
         frames_per_s: frames_tracked as f64 / seconds.max(1e-9),
     })
 }

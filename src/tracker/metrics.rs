@@ -40,6 +40,18 @@ pub struct TapVidMetrics {
 }
 
 impl TapVidCounts {
+    /// Adds another set of counts (another group of videos) to these.
+    pub fn merge(&mut self, o: &TapVidCounts) {
+        self.pairs += o.pairs;
+        self.occlusion_right += o.occlusion_right;
+        self.visible += o.visible;
+        for k in 0..5 {
+            self.within[k] += o.within[k];
+            self.true_positive[k] += o.true_positive[k];
+            self.false_positive[k] += o.false_positive[k];
+        }
+    }
+
     /// Adds one video: `truth` and `pred` are [frame][point]; `query_frames`
     /// per point; `size` the image side the pixels are in.
     pub fn add(&mut self, truth: &[Vec<TrackPoint>], pred: &[Vec<TrackPoint>], query_frames: &[usize], size: f32) {

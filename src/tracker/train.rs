@@ -177,6 +177,11 @@ impl StepTimes {
     pub fn total(&self) -> f64 {
         self.clips + self.batch + self.encoder + self.window + self.loss + self.backward + self.optimiser
     }
+
+    /// Every part divided by `n` (totals over n steps -> per step).
+    fn divided(&self, n: f64) -> Self {
+        Self { clips: self.clips / n, batch: self.batch / n, encoder: self.encoder / n, window: self.window / n, loss: self.loss / n, backward: self.backward / n, optimiser: self.optimiser / n }
+    }
 }
 
 /// The clips of training step `step`: episodes drawn by a generator seeded
@@ -236,9 +241,7 @@ pub fn profile_steps(cfg: &TrackerConfig, episodes: &[TrackingEpisode], steps: u
         (net, _) = train_step(net, &mut opt, episodes, cfg, size, seed, step, &ad, &mut times);
     }
     let rate = steps as f64 / t0.elapsed().as_secs_f64();
-    let n = steps as f64;
-    let mean = StepTimes { clips: times.clips / n, batch: times.batch / n, encoder: times.encoder / n, window: times.window / n, loss: times.loss / n, backward: times.backward / n, optimiser: times.optimiser / n };
-    Ok((rate, mean))
+    Ok((rate, times.divided(steps as f64)))
 }
 
 fn optimiser(cfg: &TrackerConfig) -> ModuleOptimizer {
