@@ -196,6 +196,11 @@ impl Env {
         self.task.phase(&self.world, self.robot.as_ref())
     }
 
+    /// `Task::released` now.
+    pub fn released(&self) -> bool {
+        self.task.released(&self.world, self.robot.as_ref())
+    }
+
     /// The task's scripted expert for this robot.
     pub fn expert(&self, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
         self.task.expert(self.robot.kind(), noise, seed)

@@ -135,6 +135,45 @@ fn the_phase_reward_follows_an_expert_through_its_phases() {
     }
 }
 
+/// The decision at which the scripted expert first completes pick-n-place
+/// on the sphere (task-dense, no flow), and whether the mug was out of the
+/// hand then.
+fn first_success(require_release: bool) -> (usize, bool) {
+    let mut c = tiny().rl;
+    c.robot = RobotKind::Sphere;
+    c.reward = RewardKind::TaskDense;
+    c.obs = ObsKind::State;
+    c.action_space = ActionSpace::Full;
+    c.action_repeat = 1;
+    c.episode_steps = 100;
+    c.require_release = require_release;
+    let mut env = FlowEnv::new(&c, None).unwrap();
+    env.reset(3, 0).unwrap();
+    let mut expert = env.env.expert(ExpertNoise::NONE, 3);
+    for step in 0..100 {
+        let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
+        let out = env.step(&a).unwrap();
+        if out.success {
+            assert_eq!(out.terms.success, c.reward_params.success, "the success term is paid at step {step}");
+            assert!(env.phase().success);
+            return (step, env.env.released());
+        }
+        assert!(!env.phase().success && out.terms.success == 0.0);
+    }
+    panic!("the expert never completed the task (require_release {require_release})");
+}
+
+#[test]
+fn the_mug_set_down_on_the_plate_completes_the_task_and_the_release_is_optional() {
+    // The task's own test (TASKS.md's, Im2Flow2Act's) looks at the mug: set
+    // down on the plate, still in the hand, it is complete.
+    let (held, released) = first_success(false);
+    assert!(!released, "complete at step {held} with the mug still held");
+    // rl.require_release waits for the expert to let go, a few steps later.
+    let (let_go, released) = first_success(true);
+    assert!(released && let_go > held, "complete at step {let_go} (held: {held}), released {released}");
+}
+
 #[test]
 fn pipeline_runs_end_to_end_and_writes_a_report() {
     let dir = scratch("pipeline");

@@ -282,6 +282,15 @@ pub struct RlConfig {
     /// difference for the MLP).
     #[serde(default)]
     pub tool_offset: bool,
+    /// The task counts as complete only once the robot has let go of its
+    /// objects as well (`Task::released`; pick-n-place: the mug out of the
+    /// gripper), for the reward's success term, the training and the
+    /// evaluation episodes. The default, false, is the task's own test
+    /// (TASKS.md's and Im2Flow2Act's for pick-n-place), which looks at the
+    /// object only, as the object-centric flow does; `eval` counts the
+    /// released ones either way.
+    #[serde(default)]
+    pub require_release: bool,
     /// Normalisation of vector observations (`ObsNorm`): `seed-frames`
     /// measures each dimension's mean and deviation on the seed frames and
     /// freezes them; `none` feeds raw metres and radians. Pixels are scaled

@@ -25,7 +25,7 @@ use crate::diffusion::FlowGenerator;
 use crate::env::Env;
 use crate::flow::positions;
 use crate::sim::{Camera, Renderer};
-use crate::tasks::ExpertNoise;
+use crate::tasks::{ExpertNoise, Phase};
 use crate::tracker::{LearnedTracker, Observation, OracleTracker, PointTracker, TrackerKind};
 
 /// A start's first frame, as the oracle tracker and the flow used it.
@@ -425,6 +425,23 @@ impl FlowEnv {
         self.subgoal_seen
     }
 
+    /// The task's phase now, complete only once released with `rl.require_release`.
+    pub fn phase(&self) -> Phase {
+        let mut phase = self.env.phase();
+        phase.success &= !self.cfg.require_release || self.env.released();
+        phase
+    }
+
+    /// The parts of the success test that fail now (`Task::unmet`, and
+    /// "released" with `rl.require_release`).
+    pub fn unmet(&self) -> Vec<&'static str> {
+        let mut unmet = self.env.task().unmet(self.env.world(), self.env.robot());
+        if self.cfg.require_release && !self.env.released() {
+            unmet.push("released");
+        }
+        unmet
+    }
+
     /// How far (pixels) the tracked centroid has moved from where the
     /// generated flow's last frame takes it: at an episode's end, whether a
     /// failed policy did not follow the flow or the flow led it astray.
@@ -493,9 +510,10 @@ impl FlowEnv {
             // The opening only matters to the reaching term with `reach_open`.
             let opening = if self.cfg.reward_params.reach_open { self.env.robot().gripper_opening(self.env.world()) } else { 1.0 };
             let mut phase = info.phase;
+            phase.success &= !self.cfg.require_release || self.env.released();
+            success |= phase.success;
             phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.subgoal_seen;
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
-            success |= info.phase.success;
         }
         let done = self.steps >= self.cfg.episode_steps;
         Ok(StepOut { obs: self.observe()?, terms, success, done, env_steps: self.steps - start })

@@ -49,6 +49,9 @@ impl EpisodeOutcome {
 pub struct EpisodeEnd {
     pub outcome: EpisodeOutcome,
     pub unmet: Vec<&'static str>,
+    /// Whether the robot had let go of the task's objects at the last step
+    /// (`Task::released`).
+    pub released: bool,
     /// Pixels between the tracked centroid's translation at the last step
     /// and the generated flow's last frame (None without a flow).
     pub gap_to_flow_end: Option<f64>,
@@ -62,6 +65,10 @@ pub struct OutcomeCounts {
     pub left_incomplete: usize,
     pub complete: usize,
     pub complete_undone: usize,
+    /// Of the episodes complete at the end, those with the objects released
+    /// (the stricter test of `rl.require_release`).
+    #[serde(default)]
+    pub complete_released: usize,
     /// Among the episodes not complete at the end: how many failed each
     /// part of the success test at the last step.
     #[serde(default)]
@@ -84,6 +91,7 @@ impl OutcomeCounts {
         c.gap_to_flow_end_success = mean(true);
         c.gap_to_flow_end_failure = mean(false);
         for e in ends {
+            c.complete_released += (e.outcome == EpisodeOutcome::Complete && e.released) as usize;
             for u in &e.unmet {
                 *c.unmet.entry(u.to_string()).or_default() += 1;
             }
@@ -105,8 +113,8 @@ impl OutcomeCounts {
     /// One line for the eval summary.
     pub fn describe(&self) -> String {
         let mut s = format!(
-            "{} never reached the sub-goal, {} held it to the end, {} left it incomplete, {} complete at the end, {} complete then undone",
-            self.no_subgoal, self.held_to_end, self.left_incomplete, self.complete, self.complete_undone
+            "{} never reached the sub-goal, {} held it to the end, {} left it incomplete, {} complete at the end ({} of them released), {} complete then undone",
+            self.no_subgoal, self.held_to_end, self.left_incomplete, self.complete, self.complete_released, self.complete_undone
         );
         if !self.unmet.is_empty() {
             let parts: Vec<String> = self.unmet.iter().map(|(k, n)| format!("{n} not {k}")).collect();
@@ -144,9 +152,10 @@ mod tests {
         // Contact tasks may complete while the sub-goal holds.
         assert_eq!(run(&[(true, true)]), EpisodeOutcome::Complete);
         let all = [EpisodeOutcome::NoSubgoal, EpisodeOutcome::HeldToEnd, EpisodeOutcome::HeldToEnd, EpisodeOutcome::Complete, EpisodeOutcome::CompleteUndone];
-        let ends: Vec<EpisodeEnd> = all.iter().map(|&outcome| EpisodeEnd { outcome, unmet: if outcome == EpisodeOutcome::HeldToEnd { vec!["released", "near the plate"] } else { vec![] }, gap_to_flow_end: Some(if outcome.is_success() { 1.0 } else { 4.0 }) }).collect();
+        let ends: Vec<EpisodeEnd> = all.iter().map(|&outcome| EpisodeEnd { outcome, unmet: if outcome == EpisodeOutcome::HeldToEnd { vec!["released", "near the plate"] } else { vec![] }, released: outcome == EpisodeOutcome::Complete, gap_to_flow_end: Some(if outcome.is_success() { 1.0 } else { 4.0 }) }).collect();
         let c = OutcomeCounts::of(&ends);
         assert_eq!((c.no_subgoal, c.held_to_end, c.left_incomplete, c.complete, c.complete_undone, c.total()), (1, 2, 0, 1, 1, 5));
+        assert!(c.describe().contains("1 complete at the end (1 of them released)"), "{}", c.describe());
         assert_eq!((c.unmet["released"], c.unmet["near the plate"], c.unmet.len()), (2, 2, 2));
         assert!(c.describe().contains("2 not near the plate, 2 not released;"), "{}", c.describe());
         assert_eq!((c.gap_to_flow_end_success, c.gap_to_flow_end_failure), (Some(1.0), Some(4.0)));

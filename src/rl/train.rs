@@ -212,9 +212,9 @@ pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u6
                 break;
             }
         }
-        let outcome = EpisodeOutcome::of(success, env.subgoal_seen(), &env.env.phase());
-        let unmet = if outcome == EpisodeOutcome::Complete { Vec::new() } else { env.env.task().unmet(env.env.world(), env.env.robot()) };
-        outcomes.push(EpisodeEnd { outcome, unmet, gap_to_flow_end: env.gap_to_flow_end() });
+        let outcome = EpisodeOutcome::of(success, env.subgoal_seen(), &env.phase());
+        let unmet = if outcome == EpisodeOutcome::Complete { Vec::new() } else { env.unmet() };
+        outcomes.push(EpisodeEnd { outcome, unmet, released: env.env.released(), gap_to_flow_end: env.gap_to_flow_end() });
     }
     let n = episodes.max(1) as f64;
     Ok((outcomes.iter().filter(|e| e.outcome.is_success()).count() as f64 / n, ret / n, outcomes))

@@ -136,6 +136,12 @@ pub trait Task: Send {
     fn unmet(&self, _world: &World, _robot: &dyn Robot) -> Vec<&'static str> {
         Vec::new()
     }
+    /// Whether the robot has let go of the task's objects, for the stricter
+    /// success test that also asks for the release (`rl.require_release`,
+    /// counted by `eval`); true where the task's own test settles it.
+    fn released(&self, _world: &World, _robot: &dyn Robot) -> bool {
+        true
+    }
     /// A scripted expert for this task on this robot.
     fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert>;
     /// The camera the task is seen from.

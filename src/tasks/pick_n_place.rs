@@ -2,11 +2,15 @@
 //! Ranges: mug x in [0.42, 0.76], y in [-0.10, 0.02]; plate x in
 //! [0.42, 0.65], y in [0.24, 0.32]; the two at least 0.15 m apart.
 //! Success: mug within 0.1 m of the plate (xy), resting on it (its bottom
-//! less than 0.03 m above the plate's top), standing (its axis within 30
-//! degrees of vertical) and released. Without the standing test a mug
-//! knocked over on the table within 0.1 m of the plate counted: lying on
-//! its side, its bottom site is 0.023 m above the plate's top. RL policies
-//! learned to push the mug over there instead of carrying it.
+//! less than 0.03 m above the plate's top) and standing (its axis within 30
+//! degrees of vertical). That is TASKS.md's test and Im2Flow2Act's
+//! `check_success` (which looks at the mug's position only) plus the
+//! standing test: without it a mug knocked over on the table within 0.1 m
+//! of the plate counted (lying on its side, its bottom site is 0.023 m above
+//! the plate's top), and RL policies learned to push the mug over there
+//! instead of carrying it. Neither test asks for the gripper to let go; the
+//! stricter test that does is `Task::released` (`rl.require_release`, and
+//! `eval` counts it beside the task's test).
 
 use nalgebra::UnitQuaternion;
 use rand::Rng;
@@ -109,12 +113,16 @@ impl Task for PickNPlace {
 
     fn phase(&self, world: &World, robot: &dyn Robot) -> Phase {
         let t = self.tests(world, robot);
-        Phase { d_grip: t.d_grip, subgoal: t.grasped, success: t.near && t.resting && t.standing && !t.grasped }
+        Phase { d_grip: t.d_grip, subgoal: t.grasped, success: t.near && t.resting && t.standing }
     }
 
     fn unmet(&self, world: &World, robot: &dyn Robot) -> Vec<&'static str> {
         let t = self.tests(world, robot);
-        [(t.near, "near the plate"), (t.resting, "resting on it"), (t.standing, "standing"), (!t.grasped, "released")].into_iter().filter(|(ok, _)| !ok).map(|(_, name)| name).collect()
+        [(t.near, "near the plate"), (t.resting, "resting on it"), (t.standing, "standing")].into_iter().filter(|(ok, _)| !ok).map(|(_, name)| name).collect()
+    }
+
+    fn released(&self, world: &World, robot: &dyn Robot) -> bool {
+        !robot.is_grasping(world, self.mug)
     }
 
     fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
