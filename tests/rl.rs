@@ -83,16 +83,23 @@ fn flow_model() -> &'static Path {
     })
 }
 
-#[test]
-fn the_phase_reward_follows_an_expert_through_its_phases() {
-    // task-dense needs no flow model; the expert's actions drive the RL env.
+/// pick-n-place with the task-dense reward (no flow model), the full action
+/// and no action repeat, for the scripted expert to drive the RL env.
+fn task_dense_config(robot: RobotKind) -> RlConfig {
     let mut c = tiny().rl;
-    c.robot = RobotKind::Ur5;
+    c.robot = robot;
     c.reward = RewardKind::TaskDense;
     c.obs = ObsKind::State;
     c.action_space = ActionSpace::Full;
     c.action_repeat = 1;
     c.episode_steps = 100;
+    c
+}
+
+#[test]
+fn the_phase_reward_follows_an_expert_through_its_phases() {
+    // task-dense needs no flow model; the expert's actions drive the RL env.
+    let mut c = task_dense_config(RobotKind::Ur5);
     let mut env = FlowEnv::new(&c, None).unwrap();
     env.reset(3, 0).unwrap();
     let mut expert = env.env.expert(ExpertNoise::default(), 3);
@@ -139,13 +146,7 @@ fn the_phase_reward_follows_an_expert_through_its_phases() {
 /// on the sphere (task-dense, no flow), and whether the mug was out of the
 /// hand then.
 fn first_success(require_release: bool) -> (usize, bool) {
-    let mut c = tiny().rl;
-    c.robot = RobotKind::Sphere;
-    c.reward = RewardKind::TaskDense;
-    c.obs = ObsKind::State;
-    c.action_space = ActionSpace::Full;
-    c.action_repeat = 1;
-    c.episode_steps = 100;
+    let mut c = task_dense_config(RobotKind::Sphere);
     c.require_release = require_release;
     let mut env = FlowEnv::new(&c, None).unwrap();
     env.reset(3, 0).unwrap();
