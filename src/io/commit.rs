@@ -75,7 +75,10 @@ fn move_into_place(dir: &Path, names: &[String]) -> Result<()> {
         }
         std::fs::rename(&from, &to).with_context(|| format!("cannot move {} to {}", from.display(), to.display()))?;
     }
-    std::fs::remove_dir_all(&staging).with_context(|| format!("cannot remove {}", staging.display()))?;
+    // A kill between removing the staging folder and the list leaves the list alone.
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).with_context(|| format!("cannot remove {}", staging.display()))?;
+    }
     std::fs::remove_file(dir.join(LIST)).with_context(|| format!("cannot remove {}", dir.join(LIST).display()))
 }
 
@@ -137,6 +140,13 @@ mod tests {
         assert_eq!(std::fs::read_to_string(dir.join("state")).unwrap(), "new");
         recover(&dir).unwrap();
         assert_eq!(std::fs::read_to_string(dir.join("a")).unwrap(), "third a");
+        assert_eq!(std::fs::read_to_string(dir.join("state")).unwrap(), "third");
+        assert!(!dir.join(STAGING).exists() && !dir.join(LIST).exists());
+
+        // Killed after every file moved and the staging removed, the list
+        // still there: recovery only removes the list.
+        std::fs::write(dir.join(LIST), r#"["a", "state"]"#).unwrap();
+        recover(&dir).unwrap();
         assert_eq!(std::fs::read_to_string(dir.join("state")).unwrap(), "third");
         assert!(!dir.join(STAGING).exists() && !dir.join(LIST).exists());
         std::fs::remove_dir_all(&dir).unwrap();
