@@ -427,7 +427,11 @@ impl FlowEnv {
 
     /// The task's phase now, complete only once released with `rl.require_release`.
     pub fn phase(&self) -> Phase {
-        let mut phase = self.env.phase();
+        self.with_release_test(self.env.phase())
+    }
+
+    /// `phase` (read now), complete only once released with `rl.require_release`.
+    fn with_release_test(&self, mut phase: Phase) -> Phase {
         phase.success &= !self.cfg.require_release || self.env.released();
         phase
     }
@@ -509,8 +513,7 @@ impl FlowEnv {
             };
             // The opening only matters to the reaching term with `reach_open`.
             let opening = if self.cfg.reward_params.reach_open { self.env.robot().gripper_opening(self.env.world()) } else { 1.0 };
-            let mut phase = info.phase;
-            phase.success &= !self.cfg.require_release || self.env.released();
+            let mut phase = self.with_release_test(info.phase);
             success |= phase.success;
             phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.subgoal_seen;
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
