@@ -79,7 +79,7 @@ fn one_and_two_workers_write_identical_files() {
     assert!(ok, "{err}");
     assert!(files(&merged) == fa, "merged episodes differ from one run's");
     assert!(manifest(&merged) == manifest(&a), "the merged manifest differs from one run's");
-    assert!(std::fs::read(merged.join("collect.json")).unwrap() == std::fs::read(a.join("collect.json")).unwrap());
+    assert!(std::fs::read(merged.join("config.json")).unwrap() == std::fs::read(a.join("config.json")).unwrap());
     let (ok, err) = run(&["collect", "--config", c, "--shard", "2/2", "--out", dir.join("bad").to_str().unwrap()]);
     assert!(!ok && err.contains("--shard 2/2") && !dir.join("bad").exists(), "{err}");
     std::fs::remove_dir_all(&dir).ok();

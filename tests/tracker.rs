@@ -84,7 +84,7 @@ fn train_evaluate_track_and_collect_with_a_tiny_tracker() {
     let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(s["steps"], 6);
     assert!(s["val_epe_px"].as_f64().unwrap().is_finite());
-    for f in ["tracker.safetensors", "tracker_config.json", "state.json", "metrics.csv", "loss.png"] {
+    for f in ["tracker.safetensors", "config.json", "state.json", "metrics.csv", "loss.png"] {
         assert!(a.join(f).is_file(), "{f} missing");
     }
     let csv = std::fs::read_to_string(a.join("metrics.csv")).unwrap();
@@ -118,7 +118,7 @@ fn train_evaluate_track_and_collect_with_a_tiny_tracker() {
     // Another config into the same folder is refused, and the weights stay.
     let before = std::fs::read(k.join("tracker.safetensors")).unwrap();
     let err = fails(&["train-tracker", "--config", c, "--dataset", d, "--out", k.to_str().unwrap()]);
-    assert!(err.contains("another tracker config"), "{err}");
+    assert!(err.contains("another config"), "{err}");
     assert!(std::fs::read(k.join("tracker.safetensors")).unwrap() == before, "the refused run left the weights as they were");
 
     // eval tracker: TAP-Vid metrics on the held-out episode, beside zero motion.

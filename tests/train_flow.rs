@@ -49,7 +49,7 @@ fn train_generate_and_evaluate_on_a_tiny_dataset() {
     let stages: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     let names: Vec<&str> = stages.as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
     assert_eq!(names, ["vae", "decoder", "spatial", "motion"]);
-    for f in ["metrics.csv", "loss.png", "autoencoder.safetensors", "denoiser.safetensors", "state.json", "flow_config.json"] {
+    for f in ["metrics.csv", "loss.png", "autoencoder.safetensors", "denoiser.safetensors", "state.json", "config.json"] {
         assert!(run.join(f).is_file(), "{f} missing");
     }
     let csv = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
@@ -90,7 +90,7 @@ fn train_generate_and_evaluate_on_a_tiny_dataset() {
     let other = dir.join("other.yaml");
     std::fs::write(&other, std::fs::read_to_string(&cfg).unwrap().replace("cond_drop: 0.1", "cond_drop: 0.2")).unwrap();
     let out = genflow(&["train-flow", "--config", other.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--out", run.to_str().unwrap()]);
-    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("another flow config"));
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("another config"));
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -172,7 +172,7 @@ fn mismatched_or_corrupt_run_folders_are_refused_by_name() {
     std::fs::write(&weights, &good).unwrap();
     assert!(train(&d).status.success());
 
-    for file in ["state.json", "flow_config.json"] {
+    for file in ["state.json", "config.json"] {
         let path = run.join(file);
         let text = std::fs::read_to_string(&path).unwrap();
         std::fs::write(&path, &text[..text.len() / 2]).unwrap();

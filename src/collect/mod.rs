@@ -193,7 +193,7 @@ struct RunIdentity {
     noise_std: f64,
     noise_offset: f64,
     config: CollectConfig,
-    /// Absent for a whole collection (so its `collect.json` reads as before).
+    /// Absent for a whole collection (so its `config.json` reads as before).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     shard: Option<Shard>,
 }
@@ -230,22 +230,9 @@ pub fn collect_shard(cfg: &CollectConfig, seed: u64, noise: ExpertNoise, out: &P
     // number of workers is not part of it: the episodes are the same bytes
     // whatever it is.
     let identity = RunIdentity { seed, noise_std: noise.std, noise_offset: noise.offset, config: CollectConfig { workers: 1, ..cfg.clone() }, shard: (shard != Shard::ALL).then_some(shard) };
-    let id_path = out.join("collect.json");
-    if id_path.exists() {
-        let old: RunIdentity = crate::io::read_json(&id_path, "genflow collect record")?;
-        let old = RunIdentity { config: CollectConfig { workers: 1, ..old.config.clone() }, ..old };
-        if old != identity {
-            bail!("{} holds a dataset made with another config, seed or shard; collect into a new --out folder", out.display());
-        }
-    } else {
-        // Never mixed into a folder of other files.
-        let other = std::fs::read_dir(out).ok().and_then(|mut d| d.next()).and_then(|e| e.ok());
-        if let Some(e) = other {
-            bail!("--out {} already holds {} and is not a collect run (no collect.json); collect into a new or empty folder", out.display(), e.file_name().to_string_lossy());
-        }
-        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-        crate::io::write_atomic(&id_path, serde_json::to_string_pretty(&identity)?.as_bytes())?;
-    }
+    let same = |a: &RunIdentity, b: &RunIdentity| RunIdentity { config: CollectConfig { workers: 1, ..a.config.clone() }, ..a.clone() } == *b;
+    let run = crate::io::RunDir::open(out, "collect", &identity, same)?;
+    run.create(&identity)?;
     std::fs::create_dir_all(&episodes_dir).with_context(|| format!("cannot create {}", episodes_dir.display()))?;
 
     let done: Vec<Option<EpisodeRecord>> = jobs.iter().map(|j| finished(&episodes_dir, j)).collect();
@@ -450,7 +437,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<CollectSummary> {
     let start = Instant::now();
     let mut identities = Vec::new();
     for dir in inputs {
-        let id: RunIdentity = crate::io::read_json(&dir.join("collect.json"), "genflow collect record")?;
+        let id: RunIdentity = crate::io::read_run_config(dir, "collect")?;
         identities.push(id);
     }
     let Some(first) = identities.first().cloned() else { bail!("data merge: give the shard folders to merge") };
@@ -495,7 +482,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<CollectSummary> {
             crate::io::write_atomic(out_episodes.join(&f), &bytes)?;
         }
     }
-    crate::io::write_atomic(out.join("collect.json"), serde_json::to_string_pretty(&whole)?.as_bytes())?;
+    crate::io::write_atomic(out.join(crate::io::CONFIG_FILE), serde_json::to_string_pretty(&whole)?.as_bytes())?;
     write_manifest(cfg, whole.seed, out, &jobs, &records)?;
     let mut summary = CollectSummary::counting(out, &records);
     summary.episodes_resumed = records.len();

@@ -25,12 +25,12 @@ use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use super::{training_frames, Autoencoder, Condition, Denoiser, FlowModelConfig, LatentSpace, Prediction, Scheduler};
 use crate::data::{Dataset, FlowSample};
-use crate::io::Report;
+use crate::io::{write_state, Report, RunDir};
 use crate::nn::{load_module as load, load_optimizer, save_module as save, save_optimizer, with_stable_ids};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -191,20 +191,12 @@ pub struct MetricRow {
 pub use crate::data::split;
 
 
-pub struct Run {
-    pub dir: PathBuf,
-    pub state: RunState,
-    pub config: TrainFlowConfig,
-}
+/// A train-flow run folder, read back.
+pub type Run = crate::io::SavedRun<TrainFlowConfig, RunState>;
 
 impl Run {
     pub fn open(dir: &Path) -> Result<Self> {
-        if !dir.join("state.json").is_file() {
-            bail!("{} is not a train-flow run (no state.json)", dir.display());
-        }
-        let state: RunState = crate::io::read_json(&dir.join("state.json"), "train-flow state")?;
-        let config: TrainFlowConfig = crate::io::read_json(&dir.join("flow_config.json"), "train-flow config")?;
-        Ok(Self { dir: dir.to_path_buf(), state, config })
+        Self::read(dir, "train-flow")
     }
 
     pub fn load_autoencoder(&self, device: &Device) -> Result<Autoencoder> {
@@ -360,18 +352,9 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
     if ds.is_empty() {
         bail!("{}: the dataset has no episodes", dataset.display());
     }
-    let cfg_path = dir.join("flow_config.json");
-    let state_path = dir.join("state.json");
-    // A checkpoint a kill interrupted is finished (or dropped) first.
-    crate::io::recover(dir)?;
+    let run = RunDir::open(dir, "train-flow", cfg, |a, b| a == b)?;
     let dataset_sha256 = crate::data::file_sha256(&dataset.join("manifest.json"))?;
-    let resuming = state_path.exists();
-    let mut state = if resuming {
-        let old: TrainFlowConfig = crate::io::read_json(&cfg_path, "train-flow config")?;
-        if &old != cfg {
-            bail!("{} was trained with another flow config; train into a new --out folder", dir.display());
-        }
-        let s: RunState = crate::io::read_json(&state_path, "train-flow state")?;
+    let mut state = if let Some(s) = run.state::<RunState>()? {
         let trained = crate::data::TrainedOn { path: &s.dataset, sha256: s.dataset_sha256.as_deref(), episodes: s.train_episodes.iter().chain(&s.val_episodes).copied().max() };
         trained.ensure_same(dir, dataset, &dataset_sha256, ds.len())?;
         s
@@ -394,10 +377,7 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
     let train_data = Data::load(&ds, &state.train_episodes, fill)?;
     let val_data = Data::load(&ds, &state.val_episodes, fill)?;
     // Written once the dataset has been read: a refused run leaves nothing behind.
-    if !resuming {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        crate::io::write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
-    }
+    run.create(cfg)?;
     let metrics_path = dir.join("metrics.csv");
     let mut rows = crate::io::read_csv::<MetricRow>(&metrics_path)?;
     let device = crate::nn::device(device_kind, seed)?;
@@ -412,7 +392,7 @@ pub fn train(cfg: &TrainFlowConfig, dataset: &Path, dir: &Path, stage: Stage, de
             Some((cur, step)) if cur == s => step,
             _ => 0,
         };
-        let ctx = StageRun { cfg, dir, s, data: &train_data, val: &val_data, device: &device, seed, report };
+        let ctx = StageRun { cfg, run: &run, s, data: &train_data, val: &val_data, device: &device, seed, report };
         match s {
             Stage::Vae | Stage::Decoder => ctx.autoencoder(&mut state, start_step, &mut rows)?,
             _ => ctx.denoiser(&mut state, start_step, &mut rows)?,
@@ -441,7 +421,7 @@ fn check_weights(cfg: &TrainFlowConfig, dir: &Path, s: Stage, state: &RunState, 
 
 struct StageRun<'a> {
     cfg: &'a TrainFlowConfig,
-    dir: &'a Path,
+    run: &'a RunDir,
     s: Stage,
     data: &'a Data,
     val: &'a Data,
@@ -450,9 +430,6 @@ struct StageRun<'a> {
     report: &'a dyn Report,
 }
 
-fn write_state(dir: &Path, state: &RunState) -> Result<()> {
-    crate::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())
-}
 
 fn write_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
     crate::io::write_csv(path, rows)?;
@@ -523,14 +500,14 @@ impl StageRun<'_> {
         if step.done % self.cfg.checkpoint_every == 0 || last {
             // Weights, moments, rows and step land together (`io::Commit`).
             state.current = Some((self.s, step.done));
-            let commit = crate::io::Commit::begin(self.dir)?;
+            let commit = self.run.checkpoint()?;
             let stage = commit.staging();
             save(&model(), &stage.join(path.file_name().expect("a weights file name")))?;
             save_optimizer(opt, &stage.join(OPTIMIZER_FILE))?;
             crate::io::write_csv(&stage.join("metrics.csv"), rows)?;
             write_state(stage, state)?;
             commit.finish()?;
-            plot_metrics(&self.dir.join("metrics.csv"), rows)?;
+            plot_metrics(&self.run.path().join("metrics.csv"), rows)?;
         }
         Ok(())
     }
@@ -548,7 +525,7 @@ impl StageRun<'_> {
         if start == 0 {
             return Ok(opt);
         }
-        load_optimizer(opt, &self.dir.join(OPTIMIZER_FILE)).with_context(|| format!("the {} stage to continue from", self.s.name()))
+        load_optimizer(opt, &self.run.path().join(OPTIMIZER_FILE)).with_context(|| format!("the {} stage to continue from", self.s.name()))
     }
 
     fn rng(&self, step: usize) -> ChaCha8Rng {
@@ -557,11 +534,7 @@ impl StageRun<'_> {
 
     fn check(&self, loss: f64, step: usize) -> Result<()> {
         if !loss.is_finite() {
-            bail!(
-                "the {} loss became {loss} at step {step}; stopped. The last good checkpoint is in {}",
-                self.s.name(),
-                self.dir.display()
-            );
+            return Err(self.run.non_finite(&format!("the {} loss", self.s.name()), loss, &format!("step {step}")));
         }
         Ok(())
     }
@@ -569,7 +542,7 @@ impl StageRun<'_> {
     fn autoencoder(&self, state: &mut RunState, start: usize, rows: &mut Vec<MetricRow>) -> Result<()> {
         let sc = self.cfg.stage(self.s);
         let ad = self.device.clone().autodiff();
-        let path = self.dir.join("autoencoder.safetensors");
+        let path = self.run.path().join("autoencoder.safetensors");
         let mut ae = with_stable_ids(self.cfg.model.init_autoencoder(&ad), "autoencoder");
         if start > 0 || self.s == Stage::Decoder {
             load(&mut ae, &path).context("the autoencoder to continue from")?;
@@ -617,7 +590,7 @@ impl StageRun<'_> {
         let ad = self.device.clone().autodiff();
         let ae = {
             let mut a = self.cfg.model.init_autoencoder(self.device);
-            load(&mut a, &self.dir.join("autoencoder.safetensors")).context("the trained autoencoder (train the vae stage first)")?;
+            load(&mut a, &self.run.path().join("autoencoder.safetensors")).context("the trained autoencoder (train the vae stage first)")?;
             a
         };
         // The autoencoder is frozen here and encodes to its posterior mean,
@@ -631,7 +604,7 @@ impl StageRun<'_> {
         let scale = *state.latent_scale.get_or_insert_with(|| latents.unit_variance_scale(16, mean.as_deref()));
         let space = LatentSpace { scale, mean };
         let prediction = self.cfg.model.prediction;
-        let path = self.dir.join("denoiser.safetensors");
+        let path = self.run.path().join("denoiser.safetensors");
         let mut model = with_stable_ids(self.cfg.model.init_denoiser(state.image_size, &ad), "denoiser");
         if start > 0 || matches!(self.s, Stage::Motion) {
             load(&mut model, &path).context("the denoiser to continue from (train the spatial stage first)")?;

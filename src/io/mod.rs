@@ -1,4 +1,4 @@
-//! Files and reporting: atomic writes, multi-file checkpoints, metric CSV tables, numpy `.npy`/`.npz` arrays, animated GIFs.
+//! Files and reporting: run folders, atomic writes, multi-file checkpoints, metric CSV tables, numpy `.npy`/`.npz` arrays, animated GIFs.
 
 mod atomic;
 mod commit;
@@ -8,6 +8,7 @@ mod json;
 mod npz;
 mod plot;
 mod report;
+mod run_dir;
 
 pub use atomic::{write_atomic, write_png, AtomicFile};
 pub use commit::{recover, Commit};
@@ -16,4 +17,5 @@ pub use gif::write_gif;
 pub use json::read_json;
 pub use plot::{grid_plot, line_plot, Plot, Series};
 pub use report::{progress_bar, Console, Report, Silent};
+pub use run_dir::{read_run_config, read_run_state, write_state, RunDir, SavedRun, CONFIG_FILE, STATE_FILE};
 pub use npz::{read_npy_f64, write_npy_f64, Npz, NpzReader};

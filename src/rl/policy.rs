@@ -1,7 +1,7 @@
 //! A trained policy read back from its run folder: its config, networks
 //! and environment, for `eval` and for `collect --policy checkpoint`.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -21,9 +21,7 @@ pub struct Policy {
 
 /// The config a train-rl run was trained with.
 pub fn read_run_config(dir: &Path) -> Result<RunConfig> {
-    let path = dir.join("config.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: not a train-rl run (no config.json)", dir.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not a train-rl config", path.display()))
+    crate::io::read_run_config(dir, "train-rl")
 }
 
 pub fn load_policy(dir: &Path, kind: ComputeDevice, noise: Option<NoiseConfig>) -> Result<Policy> {

@@ -96,7 +96,8 @@ pub struct RunResult {
 }
 
 /// Every train-rl run folder below `root` (`root` itself included), by path.
-/// A folder is a run when it has `config.json` and `state.json`; one whose
+/// A folder is a train-rl run when it has `config.json` (with an `rl`
+/// section) and `state.json`; one whose
 /// files do not read as a train-rl run's is an error naming the file.
 pub fn gather(root: &Path) -> Result<Vec<RunResult>> {
     if !root.is_dir() {
@@ -112,9 +113,9 @@ pub fn gather(root: &Path) -> Result<Vec<RunResult>> {
 const MAX_DEPTH: usize = 4;
 
 fn find_runs(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
-    let config = dir.join("config.json");
-    if config.is_file() && dir.join("state.json").is_file() {
-        // Only train-rl writes `config.json` beside `state.json`, with an `rl` section.
+    let config = dir.join(crate::io::CONFIG_FILE);
+    if config.is_file() && dir.join(crate::io::STATE_FILE).is_file() {
+        // Every trainer's run folder has these two files; train-rl's config has an `rl` section.
         let v: serde_json::Value = read_json(&config, "run config")?;
         if v.get("rl").is_some() {
             out.push(dir.to_path_buf());
@@ -133,8 +134,8 @@ fn find_runs(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
 }
 
 fn read_run(dir: &Path) -> Result<RunResult> {
-    let cfg: RunConfig = read_json(&dir.join("config.json"), "train-rl config")?;
-    let state: RlState = read_json(&dir.join("state.json"), "train-rl state")?;
+    let cfg: RunConfig = crate::io::read_run_config(dir, "train-rl")?;
+    let state: RlState = crate::io::read_run_state(dir, "train-rl")?;
     let heldout_path = dir.join(HELDOUT_FILE);
     let heldout = if heldout_path.is_file() { Some(read_json(&heldout_path, "genflow eval record")?) } else { None };
     Ok(RunResult {

@@ -9,7 +9,7 @@
 //! episode ends. A NaN loss stops training with a message and keeps the
 //! last good checkpoint.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -28,7 +28,7 @@ use super::replay::{Batch, Episode, Replay};
 use super::outcome::{EpisodeEnd, EpisodeOutcome};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
-use crate::io::{line_plot, read_csv, read_json, recover, write_atomic, write_csv, Commit, Plot, Report, Series};
+use crate::io::{line_plot, read_csv, write_atomic, write_csv, write_state, Plot, Report, RunDir, Series};
 use crate::nn::{device, ComputeDevice};
 
 /// Which starts `eval` runs a policy from.
@@ -231,26 +231,13 @@ pub struct TrainOutcome {
 pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report: &dyn Report) -> Result<TrainOutcome> {
     cfg.validate()?;
     let run_cfg = RunConfig { seed, rl: cfg.clone() };
-    let cfg_path = dir.join("config.json");
-    let state_path = dir.join("state.json");
-    // A checkpoint a kill interrupted is finished (or dropped) first.
-    recover(dir)?;
-    let mut state = RlState::default();
-    if state_path.exists() {
-        let old: RunConfig = read_json(&cfg_path, "train-rl config")?;
-        // `overlap` changes where an update runs, not what it computes.
-        let same = |c: &RunConfig| RunConfig { seed: c.seed, rl: RlConfig { overlap: true, ..c.rl.clone() } };
-        if same(&old) != same(&run_cfg) {
-            bail!("{} holds a run with another config; use a new --out folder (or delete it)", dir.display());
-        }
-        state = read_json(&state_path, "train-rl state")?;
-    }
+    // `overlap` changes where an update runs, not what it computes.
+    let identity = |c: &RunConfig| RunConfig { seed: c.seed, rl: RlConfig { overlap: true, ..c.rl.clone() } };
+    let run = RunDir::open(dir, "train-rl", &run_cfg, |a, b| identity(a) == identity(b))?;
+    let mut state: RlState = run.state()?.unwrap_or_default();
     // The flow model and the task are checked before anything is written.
     let mut env = make_env(cfg, kind, seed)?;
-    if !state_path.exists() {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create run folder {}", dir.display()))?;
-        write_atomic(&cfg_path, serde_json::to_string_pretty(&run_cfg)?.as_bytes())?;
-    }
+    run.create(&run_cfg)?;
     let dev = device(kind, seed)?;
     let mut agent = Agent::new(agent_config(cfg, &env, seed, kind), &dev);
     let (obs_dim, pixels) = env.obs_spec();
@@ -346,7 +333,8 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
             state.frames += out.env_steps;
             if let Some(m) = metrics {
                 if !m.critic_loss.is_finite() || !m.actor_loss.is_finite() {
-                    bail!("train-rl: the loss became NaN at frame {} (critic {}, actor {}); the last good checkpoint in {} is kept", state.frames, m.critic_loss, m.actor_loss, dir.display());
+                    let (what, loss) = if m.critic_loss.is_finite() { ("the actor loss", m.actor_loss) } else { ("the critic loss", m.critic_loss) };
+                    return Err(run.non_finite(what, loss, &format!("frame {}", state.frames)));
                 }
                 last_loss = Some(m.critic_loss);
             }
@@ -400,7 +388,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
             state.finished = last;
             state.seconds = seconds0 + t0.elapsed().as_secs_f64();
             state.critic_loss = last_loss;
-            checkpoint(dir, &agent, &replay, &state, &rows, &evals, best.as_ref().filter(|_| new_best))?;
+            checkpoint(&run, &agent, &replay, &state, &rows, &evals, best.as_ref().filter(|_| new_best))?;
             next_ckpt = (state.frames / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
             times.checkpoints_s += watch.elapsed().as_secs_f64();
         }
@@ -462,19 +450,15 @@ fn step_beside_pending(env: &mut FlowEnv, action: &[f32], agent: &mut Agent, pen
 }
 
 /// Fails (keeping what is on disk) when a weight of the agent is not finite.
-fn ensure_finite(agent: &Agent, frame: usize, dir: &Path) -> Result<()> {
-    if !agent.is_finite() {
-        bail!("train-rl: a weight is not finite at frame {frame}; the last good checkpoint in {} is kept", dir.display());
-    }
-    Ok(())
-}
 
 /// One checkpoint, committed whole (`io::Commit`): the networks, Adam's
 /// moments, the replay, the tables and the state, and, given `best`, the
 /// networks into `best/` with the record of the evaluation that chose them.
-fn checkpoint(dir: &Path, agent: &Agent, replay: &Replay, state: &RlState, rows: &[EpisodeRow], evals: &[EvalRow], best: Option<&BestPolicy>) -> Result<()> {
-    ensure_finite(agent, state.frames, dir)?;
-    let commit = Commit::begin(dir)?;
+fn checkpoint(run: &RunDir, agent: &Agent, replay: &Replay, state: &RlState, rows: &[EpisodeRow], evals: &[EvalRow], best: Option<&BestPolicy>) -> Result<()> {
+    if !agent.is_finite() {
+        return Err(run.non_finite("a weight", f64::NAN, &format!("frame {}", state.frames)));
+    }
+    let commit = run.checkpoint()?;
     let stage = commit.staging();
     agent.save(stage)?;
     agent.save_optimizers(stage)?;
@@ -486,9 +470,9 @@ fn checkpoint(dir: &Path, agent: &Agent, replay: &Replay, state: &RlState, rows:
         agent.save(&stage.join("best"))?;
         write_atomic(stage.join("best").join("best.json"), serde_json::to_string_pretty(b)?.as_bytes())?;
     }
-    write_atomic(stage.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())?;
+    write_state(stage, state)?;
     commit.finish()?;
-    plots(dir, rows, evals)
+    plots(run.path(), rows, evals)
 }
 
 /// `success.png`: evaluation success rate and the training episodes'

@@ -3,7 +3,7 @@
 //! AdamW; validation on held-out episodes' clips; a run folder that resumes
 //! after a kill (weights, config, state, metrics CSV and a loss PNG).
 //!
-//! Run folder: `tracker.safetensors`, `tracker_config.json`, `state.json`,
+//! Run folder (`io::RunDir`): `tracker.safetensors`, `config.json`, `state.json`,
 //! `metrics.csv`, `loss.png`, `optimizer.bpk` (AdamW's moments). A resumed
 //! run ends with the tensors and rows of an uninterrupted one.
 
@@ -16,7 +16,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use super::data::{load_episode, sample_clip, Clip, TrackingEpisode};
@@ -60,18 +60,11 @@ pub struct TrackerRow {
 }
 
 /// A trained (or training) tracker run folder.
-pub struct TrackerRun {
-    pub dir: PathBuf,
-    pub config: TrackerConfig,
-    pub state: TrackerState,
-}
+pub type TrackerRun = crate::io::SavedRun<TrackerConfig, TrackerState>;
 
 impl TrackerRun {
     pub fn open(dir: &Path) -> Result<Self> {
-        let read = |name: &str| std::fs::read_to_string(dir.join(name)).with_context(|| format!("{} is not a train-tracker run (no {name})", dir.display()));
-        let config: TrackerConfig = serde_json::from_str(&read("tracker_config.json")?).with_context(|| format!("{}/tracker_config.json", dir.display()))?;
-        let state: TrackerState = serde_json::from_str(&read("state.json")?).with_context(|| format!("{}/state.json", dir.display()))?;
-        Ok(Self { dir: dir.to_path_buf(), config, state })
+        Self::read(dir, "train-tracker")
     }
 
     pub fn load(&self, device: &Device) -> Result<TrackerNet> {
@@ -303,10 +296,6 @@ pub fn learning_rate(cfg: &TrackerConfig, step: usize) -> f64 {
     crate::nn::warmup_cosine(cfg.lr, step, cfg.steps)
 }
 
-fn write_state(dir: &Path, state: &TrackerState) -> Result<()> {
-    crate::io::write_atomic(dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())
-}
-
 /// `loss.png` beside the metrics file `path` (the rows themselves are committed with the checkpoint).
 fn plot_rows(path: &Path, rows: &[TrackerRow]) -> Result<()> {
     let mut series = vec![crate::io::Series::new("training loss", rows.iter().map(|r| (r.step as f64, r.loss)).collect())];
@@ -326,16 +315,9 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     if ds.is_empty() {
         bail!("{}: the dataset has no episodes", dataset.display());
     }
-    let cfg_path = dir.join("tracker_config.json");
-    // A checkpoint a kill interrupted is finished (or dropped) first.
-    crate::io::recover(dir)?;
+    let run = crate::io::RunDir::open(dir, "train-tracker", cfg, |a, b| a == b)?;
     let dataset_sha256 = crate::data::file_sha256(&dataset.join("manifest.json"))?;
-    let mut state = if dir.join("state.json").exists() {
-        let old: TrackerConfig = crate::io::read_json(&cfg_path, "train-tracker config")?;
-        if &old != cfg {
-            bail!("{} was trained with another tracker config; train into a new --out folder", dir.display());
-        }
-        let s: TrackerState = crate::io::read_json(&dir.join("state.json"), "train-tracker state")?;
+    let mut state = if let Some(s) = run.state::<TrackerState>()? {
         let trained = crate::data::TrainedOn { path: &s.dataset, sha256: s.dataset_sha256.as_deref(), episodes: s.train_episodes.iter().chain(&s.val_episodes).copied().max() };
         trained.ensure_same(dir, dataset, &dataset_sha256, ds.len())?;
         s
@@ -347,10 +329,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
     let train_eps = load(&state.train_episodes)?;
     let val_eps = load(&state.val_episodes)?;
     let size = state.size;
-    if !dir.join("state.json").exists() {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        crate::io::write_atomic(&cfg_path, serde_json::to_string_pretty(cfg)?.as_bytes())?;
-    }
+    run.create(cfg)?;
     // Fixed held-out clips.
     let mut vrng = ChaCha8Rng::seed_from_u64(seed ^ 0x7a11);
     let val_clips: Vec<Clip> = if val_eps.is_empty() {
@@ -379,7 +358,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
         let value;
         (net, value) = train_step(net, &mut opt, &train_eps, cfg, size, seed, step, &ad, &mut StepTimes::default());
         if !value.is_finite() {
-            bail!("the tracker loss became {value} at step {step}; stopped. The last good checkpoint is in {}", dir.display());
+            return Err(run.non_finite("the tracker loss", value, &format!("step {step}")));
         }
         recent.push(value);
         let done = step + 1;
@@ -399,12 +378,12 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
             state.seconds = seconds0 + t0.elapsed().as_secs_f64();
             state.recent_losses = recent.clone();
             // Weights, moments, rows and step land together (`io::Commit`).
-            let commit = crate::io::Commit::begin(dir)?;
+            let commit = run.checkpoint()?;
             let stage = commit.staging();
             save_module(&net.valid(), &stage.join("tracker.safetensors"))?;
             save_optimizer(&opt, &stage.join(OPTIMIZER_FILE))?;
             crate::io::write_csv(&stage.join("metrics.csv"), &rows)?;
-            write_state(stage, &state)?;
+            crate::io::write_state(stage, &state)?;
             commit.finish()?;
             plot_rows(&metrics_path, &rows)?;
         }
