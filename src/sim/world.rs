@@ -182,6 +182,14 @@ impl World {
     pub fn joint_qpos_addr(&self, joint: usize) -> usize {
         self.model().jnt_qposadr()[joint] as usize
     }
+    /// Puts the body of the free joint whose qpos starts at `qpos` at `pos`,
+    /// unrotated (identity quaternion). Velocities are left as they are.
+    pub fn place_free(&mut self, qpos: usize, pos: [f64; 3]) {
+        let q = self.data_mut().qpos_mut();
+        q[qpos..qpos + 3].copy_from_slice(&pos);
+        q[qpos + 3..qpos + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+    }
+
     /// Address of a joint's first velocity coordinate in qvel.
     pub fn joint_dof_addr(&self, joint: usize) -> usize {
         self.model().jnt_dofadr()[joint] as usize

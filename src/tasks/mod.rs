@@ -81,6 +81,17 @@ pub struct Init {
 }
 
 impl Init {
+    /// Draws two objects' positions until they stand at least `min` apart in
+    /// the plane: the rejection sampling of Meta-World's and Im2Flow2Act's resets.
+    pub fn two_apart(rng: &mut ChaCha8Rng, names: [&str; 2], min: f64, draw: impl Fn(&mut ChaCha8Rng) -> [[f64; 3]; 2]) -> Init {
+        loop {
+            let [a, b] = draw(rng);
+            if expert::dist_xy(a, b) >= min {
+                return Init { positions: BTreeMap::from([(names[0].to_string(), a), (names[1].to_string(), b)]) };
+            }
+        }
+    }
+
     pub fn get(&self, name: &str) -> Result<[f64; 3], SimError> {
         self.positions.get(name).copied().ok_or_else(|| SimError::UnknownName { kind: "initial position", name: name.into() })
     }

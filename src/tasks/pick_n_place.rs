@@ -75,26 +75,16 @@ impl Task for PickNPlace {
     }
 
     fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
-        loop {
-            let mug = [rng.random_range(0.42..0.76), rng.random_range(-0.10..0.02), MUG_HALF_HEIGHT];
-            let plate = [rng.random_range(0.42..0.65), rng.random_range(0.24..0.32), PLATE_HALF_HEIGHT];
-            if dist_xy(mug, plate) >= MIN_SEPARATION {
-                let mut init = Init::default();
-                init.positions.insert("mug".into(), mug);
-                init.positions.insert("plate".into(), plate);
-                return init;
-            }
-        }
+        Init::two_apart(rng, ["mug", "plate"], MIN_SEPARATION, |r| {
+            [[r.random_range(0.42..0.76), r.random_range(-0.10..0.02), MUG_HALF_HEIGHT], [r.random_range(0.42..0.65), r.random_range(0.24..0.32), PLATE_HALF_HEIGHT]]
+        })
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
         let mug = init.get("mug")?;
         let plate = init.get("plate")?;
-        let d = world.data_mut();
-        let q = d.qpos_mut();
-        q[self.mug_qpos..self.mug_qpos + 3].copy_from_slice(&mug);
-        q[self.mug_qpos + 3..self.mug_qpos + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
-        d.mocap_pos_mut()[self.plate_mocap] = plate;
+        world.place_free(self.mug_qpos, mug);
+        world.data_mut().mocap_pos_mut()[self.plate_mocap] = plate;
         world.forward();
         Ok(())
     }

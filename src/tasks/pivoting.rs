@@ -181,11 +181,8 @@ impl Task for Pivoting {
         let wall = init.get("wall")?;
         let peg = init.get("peg")?;
         self.robot_start = init.get("robot_start")?;
-        let d = world.data_mut();
-        d.mocap_pos_mut()[self.wall_mocap] = wall;
-        let q = d.qpos_mut();
-        q[self.peg_qpos..self.peg_qpos + 3].copy_from_slice(&peg);
-        q[self.peg_qpos + 3..self.peg_qpos + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+        world.data_mut().mocap_pos_mut()[self.wall_mocap] = wall;
+        world.place_free(self.peg_qpos, peg);
         self.standing_since.set(None);
         world.forward();
         Ok(())

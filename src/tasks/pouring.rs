@@ -156,31 +156,20 @@ impl Task for Pouring {
     }
 
     fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
-        loop {
-            let mug = [rng.random_range(0.5..0.64), rng.random_range(-0.10..0.12), MUG_HALF_HEIGHT];
-            let bowl = [rng.random_range(0.42..0.65), rng.random_range(0.15..0.32), 0.0];
-            if dist_xy(mug, bowl) >= MIN_SEPARATION {
-                let mut init = Init::default();
-                init.positions.insert("mug".into(), mug);
-                init.positions.insert("bowl".into(), bowl);
-                return init;
-            }
-        }
+        Init::two_apart(rng, ["mug", "bowl"], MIN_SEPARATION, |r| {
+            [[r.random_range(0.5..0.64), r.random_range(-0.10..0.12), MUG_HALF_HEIGHT], [r.random_range(0.42..0.65), r.random_range(0.15..0.32), 0.0]]
+        })
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
         let mug = init.get("mug")?;
         let bowl = init.get("bowl")?;
-        let d = world.data_mut();
-        let q = d.qpos_mut();
-        q[self.mug_qpos..self.mug_qpos + 3].copy_from_slice(&mug);
-        q[self.mug_qpos + 3..self.mug_qpos + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+        world.place_free(self.mug_qpos, mug);
         for (i, &a) in self.water_qpos.iter().enumerate() {
             let o = ball_offset(i);
-            q[a..a + 3].copy_from_slice(&[mug[0] + o[0], mug[1] + o[1], mug[2] + o[2]]);
-            q[a + 3..a + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+            world.place_free(a, [mug[0] + o[0], mug[1] + o[1], mug[2] + o[2]]);
         }
-        d.mocap_pos_mut()[self.bowl_mocap] = bowl;
+        world.data_mut().mocap_pos_mut()[self.bowl_mocap] = bowl;
         world.forward();
         Ok(())
     }

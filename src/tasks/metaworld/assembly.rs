@@ -53,9 +53,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         peg_top: world.site_id("pegTop")?,
         nut_center: world.site_id("RoundNut")?,
         handle: world.site_id("RoundNut-8")?,
-        target: [0.0; 3],
-        corner: super::Corner::new(world)?,
-        objects: vec![wrench],
+        common: super::Common::new(world, vec![wrench])?,
     }))
 }
 
@@ -67,10 +65,8 @@ pub struct Assembly {
     peg_top: usize,
     nut_center: usize,
     handle: usize,
-    /// The peg top (Meta-World's `_target_pos`).
-    target: [f64; 3],
-    objects: Vec<usize>,
-    corner: super::Corner,
+    /// The goal is the peg top.
+    common: super::Common,
 }
 
 impl Assembly {
@@ -87,25 +83,16 @@ impl Task for Assembly {
     }
 
     fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
-        loop {
-            let nut = uniform(rng, NUT_LOW, NUT_HIGH);
-            let goal = uniform(rng, GOAL_LOW, GOAL_HIGH);
-            if dist_xy(nut, goal) >= MIN_XY {
-                let mut init = Init::default();
-                init.positions.insert("nut".into(), nut);
-                init.positions.insert("peg_top".into(), goal);
-                return init;
-            }
-        }
+        Init::two_apart(rng, ["nut", "peg_top"], MIN_XY, |r| [uniform(r, NUT_LOW, NUT_HIGH), uniform(r, GOAL_LOW, GOAL_HIGH)])
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.corner.apply(world);
+        self.common.corner.apply(world);
         init.get("nut")?;
-        self.target = init.get("peg_top")?;
-        super::set_model_body_pos(world, self.peg, add(self.target, [0.0, 0.0, -PEG_BELOW_TOP]));
+        self.common.target = init.get("peg_top")?;
+        super::set_model_body_pos(world, self.peg, add(self.common.target, [0.0, 0.0, -PEG_BELOW_TOP]));
         // As Meta-World does: the site's *local* position gets the world target.
-        super::set_model_site_pos(world, self.peg_top, self.target);
+        super::set_model_site_pos(world, self.peg_top, self.common.target);
         Ok(())
     }
 
@@ -127,7 +114,7 @@ impl Task for Assembly {
     }
 
     fn object_bodies(&self) -> &[usize] {
-        &self.objects
+        &self.common.objects
     }
 
     fn camera(&self) -> &'static str {
@@ -139,14 +126,14 @@ impl Task for Assembly {
         Phase {
             d_grip: dist(tcp(world, robot), handle),
             subgoal: robot.is_grasping(world, self.wrench),
-            success: Self::success_at(world.site_pos(self.nut_center), self.target),
+            success: Self::success_at(world.site_pos(self.nut_center), self.common.target),
         }
     }
 
     fn state_obs(&self, world: &World, robot: &dyn Robot) -> Option<StateObs> {
         let p = world.site_pos(self.handle);
         let q = world.body_quat(self.nut_body);
-        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.target))
+        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.common.target))
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {

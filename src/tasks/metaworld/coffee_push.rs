@@ -53,9 +53,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         mug_qpos: world.joint_qpos_addr(free as usize),
         machine: world.body_id("coffee_machine")?,
         goal_site: world.site_id("mug_goal")?,
-        target: [0.0; 3],
-        corner: super::Corner::new(world)?,
-        objects: vec![mug],
+        common: super::Common::new(world, vec![mug])?,
     }))
 }
 
@@ -67,9 +65,7 @@ pub struct CoffeePush {
     mug_qpos: usize,
     machine: usize,
     goal_site: usize,
-    target: [f64; 3],
-    objects: Vec<usize>,
-    corner: super::Corner,
+    common: super::Common,
 }
 
 impl CoffeePush {
@@ -84,24 +80,15 @@ impl Task for CoffeePush {
     }
 
     fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
-        loop {
-            let mug = uniform(rng, MUG_LOW, MUG_HIGH);
-            let goal = uniform(rng, GOAL_LOW, GOAL_HIGH);
-            if dist_xy(mug, goal) >= MIN_XY {
-                let mut init = Init::default();
-                init.positions.insert("mug".into(), mug);
-                init.positions.insert("goal".into(), goal);
-                return init;
-            }
-        }
+        Init::two_apart(rng, ["mug", "goal"], MIN_XY, |r| [uniform(r, MUG_LOW, MUG_HIGH), uniform(r, GOAL_LOW, GOAL_HIGH)])
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.corner.apply(world);
+        self.common.corner.apply(world);
         init.get("mug")?;
-        self.target = init.get("goal")?;
-        super::set_model_body_pos(world, self.machine, add(self.target, MACHINE_OFFSET));
-        super::set_model_site_pos(world, self.goal_site, self.target);
+        self.common.target = init.get("goal")?;
+        super::set_model_body_pos(world, self.machine, add(self.common.target, MACHINE_OFFSET));
+        super::set_model_site_pos(world, self.goal_site, self.common.target);
         Ok(())
     }
 
@@ -125,7 +112,7 @@ impl Task for CoffeePush {
     }
 
     fn object_bodies(&self) -> &[usize] {
-        &self.objects
+        &self.common.objects
     }
 
     fn camera(&self) -> &'static str {
@@ -137,14 +124,14 @@ impl Task for CoffeePush {
         Phase {
             d_grip: dist(tcp(world, robot), mug),
             subgoal: robot.touched_bodies(world).contains(&self.mug),
-            success: Self::success_at(mug, self.target),
+            success: Self::success_at(mug, self.common.target),
         }
     }
 
     fn state_obs(&self, world: &World, robot: &dyn Robot) -> Option<StateObs> {
         let p = world.body_pos(self.obj);
         let q = scipy_quat(&world.data().geom_xmat()[self.mug_geom]);
-        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.target))
+        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.common.target))
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {

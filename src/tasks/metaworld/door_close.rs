@@ -45,9 +45,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         hinge_qpos: world.joint_qpos_addr(hinge),
         hinge_dof: world.joint_dof_addr(hinge),
         goal_site: world.site_id("goal")?,
-        target: [0.0; 3],
-        corner: super::Corner::new(world)?,
-        objects: vec![door_link],
+        common: super::Common::new(world, vec![door_link])?,
     }))
 }
 
@@ -58,9 +56,7 @@ pub struct DoorClose {
     hinge_qpos: usize,
     hinge_dof: usize,
     goal_site: usize,
-    target: [f64; 3],
-    objects: Vec<usize>,
-    corner: super::Corner,
+    common: super::Common,
 }
 
 impl DoorClose {
@@ -81,11 +77,11 @@ impl Task for DoorClose {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.corner.apply(world);
+        self.common.corner.apply(world);
         let door = init.get("door")?;
-        self.target = add(door, GOAL_OFFSET);
+        self.common.target = add(door, GOAL_OFFSET);
         super::set_model_body_pos(world, self.door, door);
-        super::set_model_site_pos(world, self.goal_site, self.target);
+        super::set_model_site_pos(world, self.goal_site, self.common.target);
         Ok(())
     }
 
@@ -106,7 +102,7 @@ impl Task for DoorClose {
     }
 
     fn object_bodies(&self) -> &[usize] {
-        &self.objects
+        &self.common.objects
     }
 
     fn camera(&self) -> &'static str {
@@ -118,14 +114,14 @@ impl Task for DoorClose {
         Phase {
             d_grip: dist(tcp(world, robot), handle),
             subgoal: robot.touched_bodies(world).contains(&self.door_link),
-            success: Self::success_at(handle, self.target),
+            success: Self::success_at(handle, self.common.target),
         }
     }
 
     fn state_obs(&self, world: &World, robot: &dyn Robot) -> Option<StateObs> {
         let p = world.data().geom_xpos()[self.handle];
         let q = scipy_quat(&world.data().geom_xmat()[self.handle]);
-        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.target))
+        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.common.target))
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {

@@ -50,9 +50,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         lever_start: world.site_id("leverStart")?,
         axis_qpos: world.joint_qpos_addr(world.joint_id("LeverAxis")?),
         goal_site: world.site_id("goal")?,
-        target: [0.0; 3],
-        corner: super::Corner::new(world)?,
-        objects: vec![link],
+        common: super::Common::new(world, vec![link])?,
     }))
 }
 
@@ -64,9 +62,7 @@ pub struct LeverPull {
     lever_start: usize,
     axis_qpos: usize,
     goal_site: usize,
-    target: [f64; 3],
-    objects: Vec<usize>,
-    corner: super::Corner,
+    common: super::Common,
 }
 
 impl LeverPull {
@@ -92,11 +88,11 @@ impl Task for LeverPull {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.corner.apply(world);
+        self.common.corner.apply(world);
         let lever = init.get("lever")?;
-        self.target = add(lever, GOAL_OFFSET);
+        self.common.target = add(lever, GOAL_OFFSET);
         super::set_model_body_pos(world, self.lever, lever);
-        super::set_model_site_pos(world, self.goal_site, self.target);
+        super::set_model_site_pos(world, self.goal_site, self.common.target);
         Ok(())
     }
 
@@ -109,7 +105,7 @@ impl Task for LeverPull {
     }
 
     fn object_bodies(&self) -> &[usize] {
-        &self.objects
+        &self.common.objects
     }
 
     fn camera(&self) -> &'static str {
@@ -130,7 +126,7 @@ impl Task for LeverPull {
     fn state_obs(&self, world: &World, robot: &dyn Robot) -> Option<StateObs> {
         let p = world.site_pos(self.lever_start);
         let q = scipy_quat(&world.data().geom_xmat()[self.handle_geom]);
-        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.target))
+        Some(state(world, robot, &[p[0], p[1], p[2], q[0], q[1], q[2], q[3]], self.common.target))
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {

@@ -31,6 +31,7 @@ pub use door_close::SPEC as DOOR_CLOSE;
 pub use lever_pull::SPEC as LEVER_PULL;
 pub use stick_pull::SPEC as STICK_PULL;
 
+use super::expert::{dist, dist_xy};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -74,13 +75,6 @@ fn uniform(rng: &mut ChaCha8Rng, low: [f64; 3], high: [f64; 3]) -> [f64; 3] {
     out
 }
 
-fn dist_xy(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-}
 
 fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
@@ -201,6 +195,21 @@ impl Controller {
 /// image's up along the world's down, so Meta-World's corner images come
 /// out upside down; the same camera turned half a turn about its view axis
 /// (image x and y both negated, nothing mirrored) shows the scene upright.
+/// What every Meta-World task keeps besides its own handles: the episode's
+/// goal (Meta-World's `_target_pos`), the bodies the flow tracks, and the
+/// turned corner camera.
+struct Common {
+    target: [f64; 3],
+    objects: Vec<usize>,
+    corner: Corner,
+}
+
+impl Common {
+    fn new(world: &World, objects: Vec<usize>) -> Result<Self, SimError> {
+        Ok(Self { target: [0.0; 3], objects, corner: Corner::new(world)? })
+    }
+}
+
 struct Corner {
     cam: usize,
     quat: [f64; 4],

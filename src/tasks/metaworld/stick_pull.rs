@@ -68,9 +68,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         stick_end: world.site_id("stick_end")?,
         insertion: world.site_id("insertion")?,
         goal_site: world.site_id("goal")?,
-        target: [0.0; 3],
-        corner: super::Corner::new(world)?,
-        objects: vec![stick_geoms, kettle_geoms],
+        common: super::Common::new(world, vec![stick_geoms, kettle_geoms])?,
     }))
 }
 
@@ -85,9 +83,7 @@ pub struct StickPull {
     stick_end: usize,
     insertion: usize,
     goal_site: usize,
-    target: [f64; 3],
-    objects: Vec<usize>,
-    corner: super::Corner,
+    common: super::Common,
 }
 
 impl StickPull {
@@ -107,23 +103,18 @@ impl Task for StickPull {
     }
 
     fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
-        loop {
-            let stick = uniform(rng, STICK_LOW, STICK_HIGH);
-            let goal = uniform(rng, GOAL_LOW, GOAL_HIGH);
-            if dist_xy(stick, goal) >= MIN_XY {
-                let mut init = Init::default();
-                init.positions.insert("stick".into(), [stick[0], stick[1], HEIGHT]);
-                init.positions.insert("goal".into(), [goal[0], goal[1], HEIGHT]);
-                return init;
-            }
-        }
+        // The test is in the plane, so the heights can be set before it.
+        Init::two_apart(rng, ["stick", "goal"], MIN_XY, |r| {
+            let (s, g) = (uniform(r, STICK_LOW, STICK_HIGH), uniform(r, GOAL_LOW, GOAL_HIGH));
+            [[s[0], s[1], HEIGHT], [g[0], g[1], HEIGHT]]
+        })
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.corner.apply(world);
+        self.common.corner.apply(world);
         init.get("stick")?;
-        self.target = init.get("goal")?;
-        super::set_model_site_pos(world, self.goal_site, self.target);
+        self.common.target = init.get("goal")?;
+        super::set_model_site_pos(world, self.goal_site, self.common.target);
         Ok(())
     }
 
@@ -153,7 +144,7 @@ impl Task for StickPull {
     }
 
     fn object_bodies(&self) -> &[usize] {
-        &self.objects
+        &self.common.objects
     }
 
     fn camera(&self) -> &'static str {
@@ -164,7 +155,7 @@ impl Task for StickPull {
         Phase {
             d_grip: dist(tcp(world, robot), world.body_pos(self.stick)),
             subgoal: robot.is_grasping(world, self.stick_geoms),
-            success: Self::success_at(world.site_pos(self.insertion), world.site_pos(self.stick_end), self.target),
+            success: Self::success_at(world.site_pos(self.insertion), world.site_pos(self.stick_end), self.common.target),
         }
     }
 
@@ -173,7 +164,7 @@ impl Task for StickPull {
         let q = scipy_quat(&world.body_mat(self.stick));
         let h = world.site_pos(self.insertion);
         let objects = [s[0], s[1], s[2], q[0], q[1], q[2], q[3], h[0], h[1], h[2], 0.0, 0.0, 0.0, 0.0];
-        Some(state(world, robot, &objects, self.target))
+        Some(state(world, robot, &objects, self.common.target))
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
