@@ -97,7 +97,8 @@ rl:
   # c: R_delta reaches 0 at 0.32 image widths (0.25: half a width; the sphere's held-out success 32% -> 50%, docs/results/rl-pick-n-place.md). success: the paper's 1.0 equals the best
   # shaped step (alpha + beta), so releasing the mug on the plate was barely worth it.
   # latch_subgoal: after the grasp, alpha + beta R_delta for the rest of the episode, also after a release (the paper's phases).
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.1, success: 2.0, reach_open: false, reach: 1.0, latch_subgoal: true}
+  # latch_after: environment steps of unbroken grasp before the latch engages (1: the first, the paper's reading).
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.1, success: 2.0, reach_open: false, reach: 1.0, latch_subgoal: true, latch_after: 1}
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99
   nstep: 3

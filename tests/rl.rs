@@ -751,31 +751,45 @@ fn the_flow_observation_carries_the_gripper_command() {
 
 /// With `latch_subgoal` the after-sub-goal reward goes on after a release
 /// (the paper's phase); without it a released mug pays the reaching term.
+/// With `latch_after: N` the latch waits for N steps of unbroken grasp.
 #[test]
 fn a_latched_subgoal_keeps_paying_after_the_release() {
-    // Open the gripper right after the grasp: the expert is replaced by a release.
-    let release = |latch: bool| {
-        let mut env = expert_flow_env_with(|c| c.reward_params.latch_subgoal = latch);
+    // The expert takes the mug and holds it `hold` more steps; then the hand opens.
+    let release = |latch: bool, latch_after: usize, hold: usize| {
+        let mut env = expert_flow_env_with(|c| {
+            c.reward_params.latch_subgoal = latch;
+            c.reward_params.latch_after = latch_after;
+        });
         env.reset(7, 0).unwrap();
         let mut expert = env.env.expert(ExpertNoise::NONE, 7);
+        let mut held = None;
         for _ in 0..100 {
             let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
             env.step(&a).unwrap();
             if env.env.phase().subgoal {
+                held = Some(held.map_or(1, |n| n + 1));
+            }
+            if held == Some(hold + 1) {
                 break;
             }
         }
-        assert!(env.env.phase().subgoal, "the expert takes the mug");
+        assert_eq!(held, Some(hold + 1), "the expert takes the mug and holds it {hold} more steps");
         let mut open = vec![0.0f32; env.action_dim()];
         *open.last_mut().unwrap() = -1.0;
         let out = env.step(&open).unwrap();
         assert!(!env.env.phase().subgoal, "opening the hand lets go");
         out.terms
     };
-    let latched = release(true);
-    let instant = release(false);
+    let latched = release(true, 1, 0);
+    let instant = release(false, 1, 0);
     assert!(latched.subgoal > 0.0 && latched.reach == 0.0, "latched: {latched:?}");
     assert!(instant.subgoal == 0.0 && instant.reach > 0.0, "instantaneous: {instant:?}");
+    // `latch_after`: a grasp let go before it has held that many steps is not latched;
+    // one held for them is.
+    let short = release(true, 4, 2);
+    let long = release(true, 4, 3);
+    assert!(short.subgoal == 0.0 && short.reach > 0.0, "let go after 3 of 4 steps: {short:?}");
+    assert!(long.subgoal > 0.0 && long.reach == 0.0, "let go after 4 of 4 steps: {long:?}");
 }
 
 /// `rl.overlap` runs each update beside the environment step; it gives

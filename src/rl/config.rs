@@ -156,10 +156,20 @@ pub struct RewardConfig {
     /// the mug instead of placing it (docs/design/reward.md).
     #[serde(default = "yes")]
     pub latch_subgoal: bool,
+    /// Environment steps the sub-goal must hold without a break before the
+    /// latch engages (1: the first step it holds, the paper's reading). A
+    /// UR5 policy learned to pinch the mug for a step and let it slip, which
+    /// a latch at the first step pays as a grasp for the rest of the episode.
+    #[serde(default = "one_step")]
+    pub latch_after: usize,
 }
 
 fn yes() -> bool {
     true
+}
+
+fn one_step() -> usize {
+    1
 }
 
 /// The noise model on the generated flow (supplementary 5.1).
@@ -371,6 +381,9 @@ impl RlConfig {
         let r = &self.reward_params;
         if !(r.c > 0.0) {
             bail!("rl.reward_params.c: expected a positive number, got {}", r.c);
+        }
+        if r.latch_after == 0 {
+            bail!("rl.reward_params.latch_after: expected at least 1 environment step, got 0");
         }
         if !(r.reach >= 0.0) {
             bail!("rl.reward_params.reach: expected a non-negative weight, got {}", r.reach);

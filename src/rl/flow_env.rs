@@ -115,6 +115,10 @@ pub struct FlowEnv {
     /// The step the clock waits at until the sub-goal first holds (`subgoal` clock).
     wait_at: usize,
     subgoal_seen: bool,
+    /// Environment steps the sub-goal has held without a break, and whether
+    /// it has held `reward_params.latch_after` of them (the reward's latch).
+    subgoal_run: usize,
+    latched: bool,
     action_dim: usize,
     /// A second environment for the `expert` flow source's rollouts and
     /// for the expert's episode lengths of `demo_resets`.
@@ -189,6 +193,8 @@ impl FlowEnv {
             clock: 0,
             wait_at: 0,
             subgoal_seen: false,
+            subgoal_run: 0,
+            latched: false,
             action_dim,
             expert_env: None,
             demo_steps: HashMap::new(),
@@ -318,9 +324,11 @@ impl FlowEnv {
         }
     }
 
-    /// Moves the flow's clock on by one environment step (see `FlowClock`).
+    /// Moves the flow's clock and the sub-goal's latch on by one environment step (see `FlowClock`).
     fn tick(&mut self, subgoal: bool) {
         self.subgoal_seen |= subgoal;
+        self.subgoal_run = if subgoal { self.subgoal_run + 1 } else { 0 };
+        self.latched |= self.subgoal_run >= self.cfg.reward_params.latch_after;
         if self.cfg.flow_clock == FlowClock::Episode || self.subgoal_seen || self.clock < self.wait_at {
             self.clock += 1;
         }
@@ -333,6 +341,8 @@ impl FlowEnv {
         self.steps = 0;
         self.clock = 0;
         self.subgoal_seen = false;
+        self.subgoal_run = 0;
+        self.latched = false;
         self.grip_command = -1.0;
         // The learned tracker sees the first frame itself, so it is rendered every time then.
         let known = self.starts.get(&seed).filter(|_| self.learned.is_none()).cloned();
@@ -515,7 +525,7 @@ impl FlowEnv {
             let opening = if self.cfg.reward_params.reach_open { self.env.robot().gripper_opening(self.env.world()) } else { 1.0 };
             let mut phase = self.with_release_test(info.phase);
             success |= phase.success;
-            phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.subgoal_seen;
+            phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.latched;
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
         }
         let done = self.steps >= self.cfg.episode_steps;
