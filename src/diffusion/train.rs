@@ -430,7 +430,6 @@ struct StageRun<'a> {
     report: &'a dyn Report,
 }
 
-
 fn write_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
     crate::io::write_csv(path, rows)?;
     plot_metrics(path, rows)
@@ -534,7 +533,7 @@ impl StageRun<'_> {
 
     fn check(&self, loss: f64, step: usize) -> Result<()> {
         if !loss.is_finite() {
-            return Err(self.run.non_finite(&format!("the {} loss", self.s.name()), loss, &format!("step {step}")));
+            return Err(self.run.non_finite(&format!("the {} loss became {loss}", self.s.name()), &format!("step {step}")));
         }
         Ok(())
     }

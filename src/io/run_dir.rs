@@ -82,10 +82,10 @@ impl RunDir {
         super::Commit::begin(&self.path)
     }
 
-    /// The error that stops a run at a non-finite `what` (a loss or a
-    /// weight), naming the step and where the last good checkpoint is.
-    pub fn non_finite(&self, what: &str, value: f64, at: &str) -> anyhow::Error {
-        anyhow::anyhow!("{}: {what} became {value} at {at}; stopped. The last good checkpoint is in {}", self.command, self.path.display())
+    /// The error that stops a run where `what` happened (a loss or a weight
+    /// became non-finite), naming the step and the last good checkpoint.
+    pub fn non_finite(&self, what: &str, at: &str) -> anyhow::Error {
+        anyhow::anyhow!("{}: {what} at {at}; stopped. The last good checkpoint is in {}", self.command, self.path.display())
     }
 }
 

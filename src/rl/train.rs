@@ -334,7 +334,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
             if let Some(m) = metrics {
                 if !m.critic_loss.is_finite() || !m.actor_loss.is_finite() {
                     let (what, loss) = if m.critic_loss.is_finite() { ("the actor loss", m.actor_loss) } else { ("the critic loss", m.critic_loss) };
-                    return Err(run.non_finite(what, loss, &format!("frame {}", state.frames)));
+                    return Err(run.non_finite(&format!("{what} became {loss}"), &format!("frame {}", state.frames)));
                 }
                 last_loss = Some(m.critic_loss);
             }
@@ -449,14 +449,13 @@ fn step_beside_pending(env: &mut FlowEnv, action: &[f32], agent: &mut Agent, pen
     (out, metrics, times)
 }
 
-/// Fails (keeping what is on disk) when a weight of the agent is not finite.
-
 /// One checkpoint, committed whole (`io::Commit`): the networks, Adam's
 /// moments, the replay, the tables and the state, and, given `best`, the
 /// networks into `best/` with the record of the evaluation that chose them.
+/// A non-finite weight fails it before anything is written.
 fn checkpoint(run: &RunDir, agent: &Agent, replay: &Replay, state: &RlState, rows: &[EpisodeRow], evals: &[EvalRow], best: Option<&BestPolicy>) -> Result<()> {
     if !agent.is_finite() {
-        return Err(run.non_finite("a weight", f64::NAN, &format!("frame {}", state.frames)));
+        return Err(run.non_finite("a weight became non-finite", &format!("frame {}", state.frames)));
     }
     let commit = run.checkpoint()?;
     let stage = commit.staging();

@@ -358,7 +358,7 @@ pub fn train(cfg: &TrackerConfig, dataset: &Path, dir: &Path, device_kind: crate
         let value;
         (net, value) = train_step(net, &mut opt, &train_eps, cfg, size, seed, step, &ad, &mut StepTimes::default());
         if !value.is_finite() {
-            return Err(run.non_finite("the tracker loss", value, &format!("step {step}")));
+            return Err(run.non_finite(&format!("the tracker loss became {value}"), &format!("step {step}")));
         }
         recent.push(value);
         let done = step + 1;
