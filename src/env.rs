@@ -19,6 +19,9 @@ pub struct StepInfo {
     /// Physics that went wrong in this step (contact failures a learner
     /// cannot be blamed for).
     pub mishap: Mishap,
+    /// The task can no longer succeed (`Task::failed`: the mug knocked
+    /// over). The episode goes on unless `rl.end_on_failure` ends it.
+    pub failed: bool,
 }
 
 /// Signs that contact physics broke in a step: an object pressed into
@@ -141,7 +144,8 @@ impl Env {
         self.steps += 1;
         let phase = self.phase();
         let mishap = self.mishap();
-        Ok(StepInfo { phase, done: phase.success || self.steps >= self.max_steps(), mishap })
+        let failed = self.task.failed(&self.world, self.robot.as_ref());
+        Ok(StepInfo { phase, done: phase.success || self.steps >= self.max_steps(), mishap, failed })
     }
 
     fn object_positions(&self) -> Vec<[f64; 3]> {

@@ -208,6 +208,7 @@ fn envs_check_with_action_noise_reports_mishaps() {
     assert_eq!(v["noise_dims"], "position");
     assert_eq!(v["sunk_episodes"], 0, "{out}");
     assert_eq!(v["launched_episodes"], 0, "{out}");
+    assert_eq!((v["failed_episodes"].as_u64(), v["failed_then_succeeded"].as_u64()), (Some(0), Some(0)), "the expert knocks no mug over: {out}");
     assert!(v["success_rate"].as_f64().unwrap() > 0.0, "the expert still succeeds under noise 0.2: {out}");
 }
 

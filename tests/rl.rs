@@ -792,6 +792,32 @@ fn a_latched_subgoal_keeps_paying_after_the_release() {
     assert!(long.subgoal > 0.0 && long.reach == 0.0, "let go after 4 of 4 steps: {long:?}");
 }
 
+/// `rl.end_on_failure`: a mug knocked over ends the episode as a terminal
+/// state; an upright one, or the option off, goes on.
+#[test]
+fn a_knocked_over_mug_ends_the_episode_only_with_end_on_failure() {
+    let tip_over = |env: &mut FlowEnv| {
+        let world = env.env.world_mut();
+        let at = world.joint_qpos_addr(world.joint_id("mug_free").unwrap());
+        let q = world.data_mut().qpos_mut();
+        // On its side: 90 degrees about x, its axis horizontal, resting on the table.
+        q[at + 2] = 0.04;
+        q[at + 3..at + 7].copy_from_slice(&[std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2, 0.0, 0.0]);
+        world.forward();
+    };
+    for end_on_failure in [true, false] {
+        let mut env = expert_flow_env_with(|c| c.end_on_failure = end_on_failure);
+        env.reset(7, 0).unwrap();
+        let still = vec![0.0f32; env.action_dim()];
+        let upright = env.step(&still).unwrap();
+        assert!(!upright.terminal && !upright.done, "an upright mug goes on ({end_on_failure})");
+        tip_over(&mut env);
+        let fallen = env.step(&still).unwrap();
+        assert_eq!((fallen.terminal, fallen.done), (end_on_failure, end_on_failure), "a fallen mug ends the episode only with the option");
+        assert_eq!(fallen.env_steps, 1);
+    }
+}
+
 /// `rl.overlap` runs each update beside the environment step; it gives
 /// the same episodes and the same networks as running them in turn.
 #[test]

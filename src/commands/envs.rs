@@ -66,6 +66,12 @@ pub struct CheckSummary {
     /// (`env::Mishap`), at any step.
     pub sunk_episodes: usize,
     pub launched_episodes: usize,
+    /// Episodes in which the task's failure test tripped (`Task::failed`:
+    /// the mug knocked over), what `rl.end_on_failure` would have ended.
+    pub failed_episodes: usize,
+    /// Of those, the ones that succeeded all the same (none, if the test is
+    /// sound: a failure state cannot be undone).
+    pub failed_then_succeeded: usize,
     pub mean_length: f64,
     pub env_steps_per_s: f64,
     pub physics_steps_per_s: f64,
@@ -86,7 +92,7 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: A
     let (low, high) = env.robot().action_bounds();
     let bar = progress(episodes as u64, "episodes");
     let (mut successes, mut steps, mut physics) = (0usize, 0usize, 0usize);
-    let (mut sunk, mut launched) = (0usize, 0usize);
+    let (mut sunk, mut launched, mut failed, mut recovered) = (0usize, 0usize, 0usize, 0usize);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED);
     let start = Instant::now();
     for ep in 0..episodes {
@@ -97,7 +103,7 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: A
         // Its own stream per episode, so episode k's noise does not depend on
         // how long the episodes before it ran.
         let mut noise_rng = ChaCha8Rng::seed_from_u64(ep_seed ^ 0xAC71_0000_0015_E000);
-        let (mut ep_sunk, mut ep_launched) = (false, false);
+        let (mut ep_sunk, mut ep_launched, mut ep_failed) = (false, false, false);
         loop {
             let mut action: Vec<f64> = match policy {
                 ActingPolicy::Expert => env.expert_action(expert.as_mut()),
@@ -113,13 +119,16 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: A
             let info = env.step(&action)?;
             ep_sunk |= info.mishap.sunk;
             ep_launched |= info.mishap.launched;
+            ep_failed |= info.failed;
             if info.done {
                 successes += info.phase.success as usize;
+                recovered += (ep_failed && info.phase.success) as usize;
                 break;
             }
         }
         sunk += ep_sunk as usize;
         launched += ep_launched as usize;
+        failed += ep_failed as usize;
         steps += env.steps();
         physics += ((env.world().time() - t0) / env.world().timestep()).round() as usize;
         bar.inc(1);
@@ -137,14 +146,16 @@ pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: A
         success_rate: successes as f64 / episodes as f64,
         sunk_episodes: sunk,
         launched_episodes: launched,
+        failed_episodes: failed,
+        failed_then_succeeded: recovered,
         mean_length: steps as f64 / episodes as f64,
         env_steps_per_s: steps as f64 / secs,
         physics_steps_per_s: physics as f64 / secs,
     };
     emit(&summary, json, |s| {
         format!(
-            "{} on {} ({:?} policy, action noise {} on {:?} dims, {} episodes, seed {}): success {:.1}%, sunk {} / launched {} episodes, mean length {:.1} steps, {:.0} env steps/s, {:.0} physics steps/s",
-            s.task, s.robot, s.policy, s.action_noise, s.noise_dims, s.episodes, s.seed, 100.0 * s.success_rate, s.sunk_episodes, s.launched_episodes, s.mean_length, s.env_steps_per_s, s.physics_steps_per_s
+            "{} on {} ({:?} policy, action noise {} on {:?} dims, {} episodes, seed {}): success {:.1}%, sunk {} / launched {} / failed {} episodes ({} of them succeeded), mean length {:.1} steps, {:.0} env steps/s, {:.0} physics steps/s",
+            s.task, s.robot, s.policy, s.action_noise, s.noise_dims, s.episodes, s.seed, 100.0 * s.success_rate, s.sunk_episodes, s.launched_episodes, s.failed_episodes, s.failed_then_succeeded, s.mean_length, s.env_steps_per_s, s.physics_steps_per_s
         )
     })?;
     Ok(summary)

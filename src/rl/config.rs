@@ -301,6 +301,13 @@ pub struct RlConfig {
     /// released ones either way.
     #[serde(default)]
     pub require_release: bool,
+    /// End an episode when its task has failed (`Task::failed`: pick-n-place's
+    /// mug knocked over), as a terminal state the learner does not bootstrap
+    /// past: a fall then costs every reward the episode had left. genflow's
+    /// addition (the paper runs every episode to its time limit, the default
+    /// false); tasks without a failure state are unaffected.
+    #[serde(default)]
+    pub end_on_failure: bool,
     /// Normalisation of vector observations (`ObsNorm`): `seed-frames`
     /// measures each dimension's mean and deviation on the seed frames and
     /// freezes them; `none` feeds raw metres and radians. Pixels are scaled

@@ -82,7 +82,11 @@ pub struct StepOut {
     /// Summed over the action repeat.
     pub terms: RewardTerms,
     pub success: bool,
+    /// The episode is over: the time limit, or `terminal`.
     pub done: bool,
+    /// The episode ended because the task failed (`rl.end_on_failure`): no
+    /// reward follows, so the learner does not bootstrap past it.
+    pub terminal: bool,
     /// Environment steps taken (the action repeat, fewer at the time limit).
     pub env_steps: usize,
 }
@@ -501,6 +505,7 @@ impl FlowEnv {
         self.note_grip(&full);
         let mut terms = RewardTerms::default();
         let mut success = false;
+        let mut terminal = false;
         let size = self.cfg.image_size as f64;
         let start = self.steps;
         for k in 0..self.cfg.action_repeat {
@@ -527,9 +532,13 @@ impl FlowEnv {
             success |= phase.success;
             phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.latched;
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
+            if self.cfg.end_on_failure && info.failed && !phase.success {
+                terminal = true;
+                break;
+            }
         }
-        let done = self.steps >= self.cfg.episode_steps;
-        Ok(StepOut { obs: self.observe()?, terms, success, done, env_steps: self.steps - start })
+        let done = terminal || self.steps >= self.cfg.episode_steps;
+        Ok(StepOut { obs: self.observe()?, terms, success, done, terminal, env_steps: self.steps - start })
     }
 
     fn normalised(&self, p: [f64; 2]) -> [f32; 2] {

@@ -1,7 +1,9 @@
 //! The replay buffer: whole episodes, oldest dropped beyond the capacity
 //! (in transitions), n-step sampling. Vector observations are stored as f32,
-//! pixel observations compactly as u8. Episodes end at the time limit, so
-//! every n-step target bootstraps from the observation it lands on.
+//! pixel observations compactly as u8. An episode that ends at the time
+//! limit bootstraps every n-step target from the observation it lands on;
+//! one that ends in a terminal state (`rl.end_on_failure`) does not
+//! bootstrap from its last observation.
 
 use anyhow::{bail, Result};
 use rand::Rng;
@@ -39,6 +41,8 @@ pub struct Episode {
     actions: Vec<f32>,
     rewards: Vec<f32>,
     steps: usize,
+    /// Its last observation is a terminal state (no value beyond it).
+    terminal: bool,
 }
 
 impl Episode {
@@ -62,6 +66,10 @@ impl Episode {
     }
     pub fn steps(&self) -> usize {
         self.steps
+    }
+    /// Marks the last observation pushed as a terminal state.
+    pub fn end_in_terminal(&mut self) {
+        self.terminal = true;
     }
 }
 
@@ -154,6 +162,9 @@ impl Replay {
                 r += disc * e.rewards[t + j] as f64;
                 disc *= gamma;
             }
+            if e.terminal && t + k == e.steps {
+                disc = 0.0;
+            }
             self.obs_of(e, t, &mut of, &mut ou);
             self.obs_of(e, t + k, &mut nf, &mut nu);
             action.extend_from_slice(&e.actions[t * self.action_dim..(t + 1) * self.action_dim]);
@@ -173,6 +184,10 @@ impl Replay {
             .i64("dims", &[2], vec![self.obs_dim as i64, self.action_dim as i64])
             .f32("actions", &[self.transitions, self.action_dim], self.episodes.iter().flat_map(|e| e.actions.iter().copied()).collect())
             .f32("rewards", &[self.transitions], self.episodes.iter().flat_map(|e| e.rewards.iter().copied()).collect());
+        // Only when some episode has one, so runs without terminal states keep their bytes.
+        if self.episodes.iter().any(|e| e.terminal) {
+            npz.bool("terminal", &[self.episodes.len()], self.episodes.iter().map(|e| e.terminal).collect());
+        }
         if self.pixels {
             npz.u8("obs", &[n_obs, self.obs_dim], self.episodes.iter().flat_map(|e| e.obs_u8.iter().copied()).collect());
         } else {
@@ -193,14 +208,20 @@ impl Replay {
         let actions = r.f64_shaped("actions", &[total, self.action_dim])?;
         let rewards = r.f64_shaped("rewards", &[total])?;
         let obs = r.f64_shaped("obs", &[total + steps.len(), self.obs_dim])?;
+        let terminal: Vec<bool> = if r.names().iter().any(|n| n == "terminal") {
+            r.f64_shaped("terminal", &[steps.len()])?.into_iter().map(|v| v != 0.0).collect()
+        } else {
+            vec![false; steps.len()]
+        };
         let (mut a, mut o) = (0, 0);
-        for s in steps {
+        for (s, terminal) in steps.into_iter().zip(terminal) {
             let d = self.obs_dim;
             let obs_slice = &obs[o * d..(o + s + 1) * d];
             let mut e = Episode {
                 actions: actions[a * self.action_dim..(a + s) * self.action_dim].iter().map(|&v| v as f32).collect(),
                 rewards: rewards[a..a + s].iter().map(|&v| v as f32).collect(),
                 steps: s,
+                terminal,
                 ..Default::default()
             };
             if self.pixels {
@@ -244,6 +265,39 @@ mod tests {
             let expected: f64 = (0..k).map(|j| 0.5f64.powi(j as i32)).sum();
             assert!((b.reward[i] as f64 - expected).abs() < 1e-6);
             assert!((b.discount[i] as f64 - 0.5f64.powi(k as i32)).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn a_terminal_episode_does_not_bootstrap_from_its_last_observation() {
+        let mut r = Replay::new(1, false, 1, 1000);
+        let mut e = episode(0.0, 5);
+        e.end_in_terminal();
+        r.add(e);
+        r.add(episode(100.0, 5));
+        let dir = std::env::temp_dir().join(format!("genflow-replay-terminal-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("replay.npz");
+        r.save(&path).unwrap();
+        let mut back = Replay::new(1, false, 1, 1000);
+        back.load(&path).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+        for replay in [&r, &back] {
+            let b = replay.sample(400, 3, 0.5, &mut ChaCha8Rng::seed_from_u64(1));
+            let (Obs::Vector(o), Obs::Vector(n)) = (&b.obs, &b.next_obs) else { panic!() };
+            let (mut cut, mut kept) = (0, 0);
+            for i in 0..b.size {
+                let (start, end) = if o[i] < 100.0 { (0.0, 5.0) } else { (100.0, 105.0) };
+                let k = (n[i] - o[i]) as i32;
+                if start == 0.0 && n[i] == end {
+                    assert_eq!(b.discount[i], 0.0, "a target that lands on the terminal state has no bootstrap");
+                    cut += 1;
+                } else {
+                    assert!((b.discount[i] as f64 - 0.5f64.powi(k)).abs() < 1e-6, "the time limit and the inside still bootstrap");
+                    kept += (n[i] == end) as usize;
+                }
+            }
+            assert!(cut > 0 && kept > 0, "both kinds of ending were sampled: {cut} {kept}");
         }
     }
 

@@ -339,6 +339,9 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
                 last_loss = Some(m.critic_loss);
             }
             if out.done {
+                if out.terminal {
+                    episode.end_in_terminal();
+                }
                 break;
             }
         }

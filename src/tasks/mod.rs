@@ -153,6 +153,12 @@ pub trait Task: Send {
     fn released(&self, _world: &World, _robot: &dyn Robot) -> bool {
         true
     }
+    /// Whether the episode can no longer succeed whatever the robot does
+    /// (pick-n-place: the mug knocked over), for `rl.end_on_failure`; false
+    /// where the task has no such state.
+    fn failed(&self, _world: &World, _robot: &dyn Robot) -> bool {
+        false
+    }
     /// A scripted expert for this task on this robot.
     fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert>;
     /// The camera the task is seen from.

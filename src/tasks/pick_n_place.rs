@@ -37,6 +37,10 @@ const PLATE_HALF_HEIGHT: f64 = 0.005;
 const MIN_SEPARATION: f64 = 0.15;
 const SUCCESS_XY: f64 = 0.1;
 const SUCCESS_Z: f64 = 0.03;
+/// cos(60 degrees): a mug tilted further has fallen over. Neither the
+/// scripted expert nor a policy stands it up again, so the episode has
+/// failed (`Task::failed`).
+const FALLEN_UPRIGHT: f64 = 0.5;
 /// cos(30 degrees): the mug's axis against the vertical.
 const SUCCESS_UPRIGHT: f64 = 0.866_025_403_784_438_6;
 
@@ -113,6 +117,10 @@ impl Task for PickNPlace {
 
     fn released(&self, world: &World, robot: &dyn Robot) -> bool {
         !robot.is_grasping(world, self.mug)
+    }
+
+    fn failed(&self, world: &World, _robot: &dyn Robot) -> bool {
+        world.body_mat(self.mug)[8] < FALLEN_UPRIGHT
     }
 
     fn expert(&self, robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
