@@ -8,3 +8,9 @@ set:
   envs.robot: sawyer
   rl.task: coffee-push
   rl.robot: sawyer
+  # The mug moves 8-18 cm, mostly away from the corner camera, and the
+  # episode ends once it is within 7 cm of the goal: at the quickstart's
+  # 50 px (13 px at 128 px) most episodes had no point that passed the
+  # moving filter (17 of 20 dropped, docs/results/metaworld.md); at 12 px
+  # (3.2 px at 128 px) 6 of 6 were kept in a trial collect.
+  collect.filters.moving_threshold_480: 12
