@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# The paper's main table, cell by cell: for each task a pipeline (collect,
+# train-flow, train-rl with the genflow reward, eval on held-out starts),
+# then the baselines' train-rl with the same flow model (their observation
+# carries the same generated flow; only the reward differs) and their eval;
+# at the end `genflow report`. Every step resumes, so the script can be started
+# again after a kill and goes on where it stopped.
+#
+#   bash scripts/paper_table.sh [OUT]        (default runs/paper)
+#
+# Environment:
+#   TASKS     tasks to run (default: the five Meta-World tasks)
+#   BASELINES rewards beside genflow (default: sparse task-dense)
+#   SEEDS     seeds per cell (default: 0)
+#   JOBS      runs at a time (default 1; 3 fill 2 cores best)
+#   EPISODES  held-out evaluation episodes for the baselines (default 20, as the pipeline's)
+#   GENFLOW_BIN  a genflow binary to use instead of building one (e.g. a copy, so
+#             that rebuilding the checkout during the runs cannot change them)
+#
+# Each task's sizes are in configs/tasks/<task>.yaml (the quickstart's, for 2
+# CPU cores); docs/results.md gives the figures this produced and the time
+# each run took.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+out="${1:-runs/paper}"
+tasks="${TASKS:-assembly coffee-push door-close lever-pull stick-pull}"
+baselines="${BASELINES:-sparse task-dense}"
+seeds="${SEEDS:-0}"
+jobs="${JOBS:-1}"
+episodes="${EPISODES:-20}"
+
+bash scripts/setup.sh
+if [ -n "${GENFLOW_BIN:-}" ]; then
+    bin="$GENFLOW_BIN"
+else
+    export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/genflow/target}"
+    cargo build --release --locked
+    bin="$CARGO_TARGET_DIR/release/genflow"
+fi
+export LD_LIBRARY_PATH="$root/.deps/mujoco/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+mkdir -p "$out"
+
+# One line per job; xargs runs JOBS of them at a time, each logging to its own file.
+run_jobs() {
+    xargs -P "$jobs" -I{} bash -c '{}'
+}
+
+# One job per task and seed: the pipeline (the genflow cell; seed 0 in OUT/TASK,
+# others in OUT/TASK-sS), then each baseline at the same seed with that
+# pipeline's flow model. A job waits on no other job, so none idles on another task.
+for t in $tasks; do
+    for s in $seeds; do
+        dir="$out/$t"; [ "$s" = 0 ] || dir="$out/$t-s$s"
+        job="'$bin' pipeline --config configs/tasks/$t.yaml --set seed=$s --out '$dir' > '$dir.log' 2>&1 && ( true"
+        for b in $baselines; do
+            bdir="$out/$t-$b"; [ "$s" = 0 ] || bdir="$out/$t-$b-s$s"
+            job="$job; '$bin' train-rl --config configs/tasks/$t.yaml --reward $b --seed $s --flow-checkpoint '$dir/flow-model' --out '$bdir' > '$bdir.log' 2>&1 && '$bin' eval --checkpoint '$bdir' --episodes $episodes >> '$bdir.log' 2>&1"
+        done
+        echo "$job )"
+    done
+done | run_jobs
+
+"$bin" report --runs "$out"
