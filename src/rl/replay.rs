@@ -268,6 +268,16 @@ mod tests {
         }
     }
 
+    /// `r` written to a file and read back into a fresh replay of one-dimensional observations.
+    fn saved_and_loaded(r: &Replay, capacity: usize) -> Replay {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("replay.npz");
+        r.save(&path).unwrap();
+        let mut back = Replay::new(1, false, 1, capacity);
+        back.load(&path).unwrap();
+        back
+    }
+
     #[test]
     fn a_terminal_episode_does_not_bootstrap_from_its_last_observation() {
         let mut r = Replay::new(1, false, 1, 1000);
@@ -275,13 +285,7 @@ mod tests {
         e.end_in_terminal();
         r.add(e);
         r.add(episode(100.0, 5));
-        let dir = std::env::temp_dir().join(format!("genflow-replay-terminal-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("replay.npz");
-        r.save(&path).unwrap();
-        let mut back = Replay::new(1, false, 1, 1000);
-        back.load(&path).unwrap();
-        std::fs::remove_dir_all(&dir).ok();
+        let back = saved_and_loaded(&r, 1000);
         for replay in [&r, &back] {
             let b = replay.sample(400, 3, 0.5, &mut ChaCha8Rng::seed_from_u64(1));
             let (Obs::Vector(o), Obs::Vector(n)) = (&b.obs, &b.next_obs) else { panic!() };
@@ -308,18 +312,14 @@ mod tests {
             r.add(episode(100.0 * i as f32, 4));
         }
         assert_eq!((r.episodes(), r.len()), (2, 8), "the oldest episodes went");
-        let dir = std::env::temp_dir().join(format!("genflow-replay-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("replay.npz");
+        let (dir, back) = (tempfile::tempdir().unwrap(), saved_and_loaded(&r, 10));
+        let path = dir.path().join("replay.npz");
         r.save(&path).unwrap();
-        let mut back = Replay::new(1, false, 1, 10);
-        back.load(&path).unwrap();
         let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
         let (x, y) = (r.sample(50, 3, 0.9, &mut a), back.sample(50, 3, 0.9, &mut b));
         assert_eq!((x.obs, x.next_obs, x.action, x.reward), (y.obs, y.next_obs, y.action, y.reward));
         let mut wrong = Replay::new(2, false, 1, 10);
         let err = wrong.load(&path).unwrap_err().to_string();
         assert!(err.contains("replay.npz") && err.contains("observations"), "{err}");
-        std::fs::remove_dir_all(&dir).ok();
     }
 }
