@@ -129,7 +129,7 @@ impl EpisodeArrays {
         let (fi, fishape) = z.f64("frames_index")?;
         let frames = z.f64_shaped("frames", &[fishape[0], s, s, 3])?;
         let filtered = z.f64("filtered_indices")?.0;
-        let tracks = if z.names().iter().any(|x| x == "tracks") { Some(z.f64_shaped("tracks", &[l + 1, n, 3])?) } else { None };
+        let tracks = if z.has("tracks") { Some(z.f64_shaped("tracks", &[l + 1, n, 3])?) } else { None };
         let k = z.f64_shaped("intrinsics", &[3, 3])?;
         let e = z.f64_shaped("extrinsics", &[4, 4])?;
         let to_bool = |v: Vec<f64>| v.into_iter().map(|x| x != 0.0).collect::<Vec<bool>>();

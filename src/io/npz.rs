@@ -118,6 +118,11 @@ impl NpzReader {
         self.archive.array_names().map(String::from).collect()
     }
 
+    /// Whether the file holds array `name` (for arrays that older files lack).
+    pub fn has(&self, name: &str) -> bool {
+        self.archive.array_names().any(|n| n == name)
+    }
+
     /// Array `name` as f64 values (converted from its stored type) and its shape.
     pub fn f64(&mut self, name: &str) -> Result<(Vec<f64>, Vec<usize>)> {
         let path = self.path.display().to_string();

@@ -208,7 +208,7 @@ impl Replay {
         let actions = r.f64_shaped("actions", &[total, self.action_dim])?;
         let rewards = r.f64_shaped("rewards", &[total])?;
         let obs = r.f64_shaped("obs", &[total + steps.len(), self.obs_dim])?;
-        let terminal: Vec<bool> = if r.names().iter().any(|n| n == "terminal") {
+        let terminal: Vec<bool> = if r.has("terminal") {
             r.f64_shaped("terminal", &[steps.len()])?.into_iter().map(|v| v != 0.0).collect()
         } else {
             vec![false; steps.len()]
@@ -268,14 +268,16 @@ mod tests {
         }
     }
 
-    /// `r` written to a file and read back into a fresh replay of one-dimensional observations.
-    fn saved_and_loaded(r: &Replay, capacity: usize) -> Replay {
+    /// `r` saved to `replay.npz` in a fresh temporary folder (kept while the
+    /// returned guard lives), and read back into a replay of one-dimensional
+    /// observations.
+    fn saved_and_loaded(r: &Replay, capacity: usize) -> (tempfile::TempDir, std::path::PathBuf, Replay) {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("replay.npz");
         r.save(&path).unwrap();
         let mut back = Replay::new(1, false, 1, capacity);
         back.load(&path).unwrap();
-        back
+        (dir, path, back)
     }
 
     #[test]
@@ -285,7 +287,7 @@ mod tests {
         e.end_in_terminal();
         r.add(e);
         r.add(episode(100.0, 5));
-        let back = saved_and_loaded(&r, 1000);
+        let (_dir, _, back) = saved_and_loaded(&r, 1000);
         for replay in [&r, &back] {
             let b = replay.sample(400, 3, 0.5, &mut ChaCha8Rng::seed_from_u64(1));
             let (Obs::Vector(o), Obs::Vector(n)) = (&b.obs, &b.next_obs) else { panic!() };
@@ -312,9 +314,7 @@ mod tests {
             r.add(episode(100.0 * i as f32, 4));
         }
         assert_eq!((r.episodes(), r.len()), (2, 8), "the oldest episodes went");
-        let (dir, back) = (tempfile::tempdir().unwrap(), saved_and_loaded(&r, 10));
-        let path = dir.path().join("replay.npz");
-        r.save(&path).unwrap();
+        let (_dir, path, back) = saved_and_loaded(&r, 10);
         let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
         let (x, y) = (r.sample(50, 3, 0.9, &mut a), back.sample(50, 3, 0.9, &mut b));
         assert_eq!((x.obs, x.next_obs, x.action, x.reward), (y.obs, y.next_obs, y.action, y.reward));
