@@ -12,7 +12,7 @@
 #   TASKS     tasks to run (default: the five Meta-World tasks)
 #   BASELINES rewards beside genflow (default: sparse task-dense)
 #   SEEDS     seeds per cell (default: 0)
-#   JOBS      runs at a time (default 1; 3 fill 2 cores best)
+#   JOBS      jobs at a time (default 1; each job is one task's pipeline and its baselines, in turn)
 #   EPISODES  held-out evaluation episodes for the baselines (default 20, as the pipeline's)
 #   GENFLOW_BIN  a genflow binary to use instead of building one (e.g. a copy, so
 #             that rebuilding the checkout during the runs cannot change them)
