@@ -38,6 +38,7 @@ pub struct TraceRow {
     pub subgoal: bool,
     /// The sub-goal has held at some step of the episode.
     pub subgoal_seen: bool,
+    /// The task's success test holds now.
     pub success: bool,
     /// The task's first object (m), and the world z of its body z axis
     /// (1 upright, 0 on its side).
@@ -54,6 +55,7 @@ pub struct TraceRow {
     pub goal_x: f64,
     pub goal_y: f64,
     pub goal_z: f64,
+    /// Tool to grasp or contact point (m), the distance the reward's reach term reads.
     pub d_grip: f64,
 }
 

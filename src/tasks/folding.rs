@@ -149,11 +149,9 @@ impl Task for Folding {
     }
 
     fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
-        let mut init = Init::default();
         let yaw: f64 = rng.random_range(-FRAC_PI_8..FRAC_PI_8);
-        init.positions.insert("cloth".into(), [rng.random_range(0.32..0.44), rng.random_range(0.10..0.30), 0.0]);
-        init.positions.insert("cloth_axis".into(), [yaw.cos(), yaw.sin(), 0.0]);
-        init
+        let cloth = [rng.random_range(0.32..0.44), rng.random_range(0.10..0.30), 0.0];
+        Init::of([("cloth", cloth), ("cloth_axis", [yaw.cos(), yaw.sin(), 0.0])])
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {

@@ -81,13 +81,18 @@ pub struct Init {
 }
 
 impl Init {
+    /// An initial condition from (name, position) pairs.
+    pub fn of<const N: usize>(positions: [(&str, [f64; 3]); N]) -> Init {
+        Init { positions: positions.into_iter().map(|(name, p)| (name.to_string(), p)).collect() }
+    }
+
     /// Draws two objects' positions until they stand at least `min` apart in
     /// the plane: the rejection sampling of Meta-World's and Im2Flow2Act's resets.
     pub fn two_apart(rng: &mut ChaCha8Rng, names: [&str; 2], min: f64, draw: impl Fn(&mut ChaCha8Rng) -> [[f64; 3]; 2]) -> Init {
         loop {
             let [a, b] = draw(rng);
             if expert::dist_xy(a, b) >= min {
-                return Init { positions: BTreeMap::from([(names[0].to_string(), a), (names[1].to_string(), b)]) };
+                return Init::of([(names[0], a), (names[1], b)]);
             }
         }
     }

@@ -39,36 +39,23 @@ fn scene(robot: RobotKind) -> PathBuf {
 }
 
 fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
-    let cabinet = world.body_id("cabinet")?;
-    let drawer = world.body_id("drawer")?;
-    let handle = world.site_id("handle")?;
-    let m = world.model();
-    let mocap = m.body_mocapid()[cabinet];
+    let gauge = DrawerGauge::new(world)?;
+    let mocap = world.model().body_mocapid()[gauge.cabinet];
     if mocap < 0 {
         return Err(SimError::UnknownName { kind: "mocap body", name: "cabinet".into() });
     }
-    let gauge = DrawerGauge::new(world)?;
-    let rest = gauge.rest;
     Ok(Box::new(Opening {
-        cabinet,
-        drawer,
-        handle,
         cabinet_mocap: mocap as usize,
         slide_qpos: world.joint_qpos_addr(world.joint_id("drawer_slide")?),
-        handle_rest: rest,
         gauge,
-        objects: vec![drawer],
+        objects: vec![gauge.drawer],
     }))
 }
 
 pub struct Opening {
-    cabinet: usize,
-    drawer: usize,
-    handle: usize,
     cabinet_mocap: usize,
     slide_qpos: usize,
-    /// The handle's offset along the axis from the cabinet origin, drawer closed.
-    handle_rest: f64,
+    /// The cabinet, drawer and handle, and where the handle rests.
     gauge: DrawerGauge,
     objects: Vec<usize>,
 }
@@ -88,8 +75,10 @@ impl Opening {
 /// Measures the drawer's opening on a scene with the opening objects: the
 /// handle's displacement along the drawer's own axis, from the cabinet's
 /// pose (not from the joint).
+#[derive(Clone, Copy, Debug)]
 pub struct DrawerGauge {
     cabinet: usize,
+    drawer: usize,
     handle: usize,
     /// The handle's offset along the axis from the cabinet origin, drawer closed.
     rest: f64,
@@ -103,7 +92,7 @@ impl DrawerGauge {
         let m = world.model();
         // The drawer body sits at the cabinet origin at rest.
         let rest = m.site_pos()[handle][0] + m.body_pos()[drawer][0];
-        Ok(Self { cabinet, handle, rest })
+        Ok(Self { cabinet, drawer, handle, rest })
     }
 
     pub fn travel(&self, world: &World) -> f64 {
@@ -125,10 +114,7 @@ impl Task for Opening {
     fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
         let cabinet = [rng.random_range(0.45..0.62), rng.random_range(-0.40..-0.32), rng.random_range(0.05..0.18)];
         let yaw: f64 = rng.random_range(YAW_RANGE.0..YAW_RANGE.1);
-        let mut init = Init::default();
-        init.positions.insert("cabinet".into(), cabinet);
-        init.positions.insert("drawer_axis".into(), [yaw.cos(), yaw.sin(), 0.0]);
-        init
+        Init::of([("cabinet", cabinet), ("drawer_axis", [yaw.cos(), yaw.sin(), 0.0])])
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
@@ -160,8 +146,8 @@ impl Task for Opening {
     fn phase(&self, world: &World, robot: &dyn Robot) -> Phase {
         let ee: [f64; 3] = robot.ee_pose(world).position.into();
         Phase {
-            d_grip: dist(ee, world.site_pos(self.handle)),
-            subgoal: robot.is_grasping(world, self.drawer),
+            d_grip: dist(ee, world.site_pos(self.gauge.handle)),
+            subgoal: robot.is_grasping(world, self.gauge.drawer),
             success: self.travel(world) >= SUCCESS_TRAVEL,
         }
     }
@@ -187,10 +173,7 @@ enum Stage {
 /// along the axis, down so that they straddle it, close, pull.
 struct OpeningExpert {
     robot: RobotKind,
-    cabinet: usize,
-    drawer: usize,
-    handle: usize,
-    handle_rest: f64,
+    drawer: DrawerGauge,
     stage: Stage,
     path: Waypoint,
     /// Per-episode offset along the bar (metres), from the noise.
@@ -209,10 +192,7 @@ impl OpeningExpert {
         let o = path.draw_offset();
         Self {
             robot,
-            cabinet: task.cabinet,
-            drawer: task.drawer,
-            handle: task.handle,
-            handle_rest: task.handle_rest,
+            drawer: task.gauge,
             stage: Stage::Stage,
             path,
             // Up to 1 cm along the bar: the pads (4.4 cm wide) then stay clear of
@@ -226,7 +206,7 @@ impl Expert for OpeningExpert {
     fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
         let pose = robot.ee_pose(world);
         let ee: [f64; 3] = pose.position.into();
-        let axis = axis_of(world, self.cabinet);
+        let axis = axis_of(world, self.drawer.cabinet);
         let yaw = axis[1].atan2(axis[0]);
         // Fingers open along the axis: the start orientation (fingers along
         // world x) turned by the drawer's yaw.
@@ -235,8 +215,8 @@ impl Expert for OpeningExpert {
         let rot = ur5.then_some((want, pose.rotation));
         let turned = !ur5 || (want * pose.rotation.inverse()).angle() < 0.06;
         let bar_dir = Vector3::z().cross(&axis);
-        let handle = Vector3::from(world.site_pos(self.handle)) + bar_dir * self.along;
-        let grasped = robot.is_grasping(world, self.drawer);
+        let handle = Vector3::from(world.site_pos(self.drawer.handle)) + bar_dir * self.along;
+        let grasped = robot.is_grasping(world, self.drawer.drawer);
         let v = |p: Vector3<f64>| -> [f64; 3] { p.into() };
         let (target, close) = loop {
             match self.stage {
@@ -278,9 +258,9 @@ impl Expert for OpeningExpert {
                         continue;
                     }
                     // The tool keeps its offset from the handle; the handle goes to PULL_TO.
-                    let closed = Vector3::from(world.body_pos(self.cabinet)) + axis * self.handle_rest;
+                    let closed = Vector3::from(world.body_pos(self.drawer.cabinet)) + axis * self.drawer.rest;
                     let goal = closed + axis * PULL_TO;
-                    let now = Vector3::from(world.site_pos(self.handle));
+                    let now = Vector3::from(world.site_pos(self.drawer.handle));
                     let t = Vector3::from(ee) + (goal - now);
                     break (v(t), true);
                 }

@@ -170,11 +170,11 @@ impl Task for Pivoting {
         let peg_x = wall_x + rng.random_range(-0.04..0.04);
         let gap: f64 = rng.random_range(0.0..0.01);
         let start = [rng.random_range(0.38..0.52), rng.random_range(-0.12..0.05), rng.random_range(0.18..0.28)];
-        let mut init = Init::default();
-        init.positions.insert("wall".into(), [wall_x, face_y + WALL_HALF_THICKNESS, WALL_HALF_HEIGHT]);
-        init.positions.insert("peg".into(), [peg_x, face_y - LEDGE_DEPTH - PEG_HALF_LENGTH - gap, PEG_HALF_WIDTH]);
-        init.positions.insert("robot_start".into(), start);
-        init
+        Init::of([
+            ("wall", [wall_x, face_y + WALL_HALF_THICKNESS, WALL_HALF_HEIGHT]),
+            ("peg", [peg_x, face_y - LEDGE_DEPTH - PEG_HALF_LENGTH - gap, PEG_HALF_WIDTH]),
+            ("robot_start", start),
+        ])
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {

@@ -87,12 +87,10 @@ impl Task for Assembly {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.common.corner.apply(world);
         init.get("nut")?;
-        self.common.target = init.get("peg_top")?;
-        super::set_model_body_pos(world, self.peg, add(self.common.target, [0.0, 0.0, -PEG_BELOW_TOP]));
-        // As Meta-World does: the site's *local* position gets the world target.
-        super::set_model_site_pos(world, self.peg_top, self.common.target);
+        let peg_top = init.get("peg_top")?;
+        self.common.set_goal(world, peg_top, self.peg_top);
+        super::set_model_body_pos(world, self.peg, add(peg_top, [0.0, 0.0, -PEG_BELOW_TOP]));
         Ok(())
     }
 
@@ -142,7 +140,6 @@ impl Task for Assembly {
             nut_center: self.nut_center,
             peg: self.peg,
             control: Controller::new(noise, seed),
-            offset: None,
             stage: Stage::Above,
         })
     }
@@ -174,13 +171,12 @@ struct AssemblyExpert {
     nut_center: usize,
     peg: usize,
     control: Controller,
-    offset: Option<[f64; 3]>,
     stage: Stage,
 }
 
 impl Expert for AssemblyExpert {
     fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
-        let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
+        let offset = self.control.episode_offset();
         let hand = hand_pos(world, robot);
         let wrench = add(world.site_pos(self.handle), [-0.02, 0.0, 0.0]);
         let center = world.site_pos(self.nut_center);

@@ -68,12 +68,6 @@ pub struct CoffeePush {
     common: super::Common,
 }
 
-impl CoffeePush {
-    pub fn success_at(mug: [f64; 3], target: [f64; 3]) -> bool {
-        dist(mug, target) <= SUCCESS_DIST
-    }
-}
-
 impl Task for CoffeePush {
     fn spec(&self) -> &'static TaskSpec {
         &SPEC
@@ -84,11 +78,10 @@ impl Task for CoffeePush {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.common.corner.apply(world);
         init.get("mug")?;
-        self.common.target = init.get("goal")?;
-        super::set_model_body_pos(world, self.machine, add(self.common.target, MACHINE_OFFSET));
-        super::set_model_site_pos(world, self.goal_site, self.common.target);
+        let goal = init.get("goal")?;
+        self.common.set_goal(world, goal, self.goal_site);
+        super::set_model_body_pos(world, self.machine, add(goal, MACHINE_OFFSET));
         Ok(())
     }
 
@@ -124,7 +117,7 @@ impl Task for CoffeePush {
         Phase {
             d_grip: dist(tcp(world, robot), mug),
             subgoal: robot.touched_bodies(world).contains(&self.mug),
-            success: Self::success_at(mug, self.common.target),
+            success: dist(mug, self.common.target) <= SUCCESS_DIST,
         }
     }
 
@@ -135,7 +128,7 @@ impl Task for CoffeePush {
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
-        Box::new(CoffeePushExpert { obj: self.obj, goal_site: self.goal_site, control: Controller::new(noise, seed), offset: None, stage: Stage::Above })
+        Box::new(CoffeePushExpert { obj: self.obj, goal_site: self.goal_site, control: Controller::new(noise, seed), stage: Stage::Above })
     }
 }
 
@@ -160,13 +153,12 @@ struct CoffeePushExpert {
     obj: usize,
     goal_site: usize,
     control: Controller,
-    offset: Option<[f64; 3]>,
     stage: Stage,
 }
 
 impl Expert for CoffeePushExpert {
     fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
-        let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
+        let offset = self.control.episode_offset();
         let hand = hand_pos(world, robot);
         let mug_pos = world.body_pos(self.obj);
         let mug = add(mug_pos, [0.01, 0.0, 0.05]);

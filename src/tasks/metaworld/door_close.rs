@@ -50,19 +50,16 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
 }
 
 pub struct DoorClose {
+    /// The door's frame, placed at the reset.
     door: usize,
+    /// The body with the handle's geom, which the flow tracks.
     door_link: usize,
     handle: usize,
+    /// The hinge's position and velocity addresses (opened at the reset).
     hinge_qpos: usize,
     hinge_dof: usize,
     goal_site: usize,
     common: super::Common,
-}
-
-impl DoorClose {
-    pub fn success_at(handle: [f64; 3], target: [f64; 3]) -> bool {
-        dist(handle, target) <= SUCCESS_DIST
-    }
 }
 
 impl Task for DoorClose {
@@ -71,17 +68,13 @@ impl Task for DoorClose {
     }
 
     fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
-        let mut init = Init::default();
-        init.positions.insert("door".into(), uniform(rng, DOOR_LOW, DOOR_HIGH));
-        init
+        Init::of([("door", uniform(rng, DOOR_LOW, DOOR_HIGH))])
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.common.corner.apply(world);
         let door = init.get("door")?;
-        self.common.target = add(door, GOAL_OFFSET);
+        self.common.set_goal(world, add(door, GOAL_OFFSET), self.goal_site);
         super::set_model_body_pos(world, self.door, door);
-        super::set_model_site_pos(world, self.goal_site, self.common.target);
         Ok(())
     }
 
@@ -114,7 +107,7 @@ impl Task for DoorClose {
         Phase {
             d_grip: dist(tcp(world, robot), handle),
             subgoal: robot.touched_bodies(world).contains(&self.door_link),
-            success: Self::success_at(handle, self.common.target),
+            success: dist(handle, self.common.target) <= SUCCESS_DIST,
         }
     }
 
@@ -125,7 +118,7 @@ impl Task for DoorClose {
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
-        Box::new(DoorCloseExpert { handle: self.handle, goal_site: self.goal_site, control: Controller::new(noise, seed), offset: None })
+        Box::new(DoorCloseExpert { handle: self.handle, goal_site: self.goal_site, control: Controller::new(noise, seed) })
     }
 }
 
@@ -136,12 +129,11 @@ struct DoorCloseExpert {
     handle: usize,
     goal_site: usize,
     control: Controller,
-    offset: Option<[f64; 3]>,
 }
 
 impl Expert for DoorCloseExpert {
     fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
-        let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
+        let offset = self.control.episode_offset();
         let hand = hand_pos(world, robot);
         let door = add(world.data().geom_xpos()[self.handle], [0.05, 0.12, 0.1]);
         let goal = world.site_pos(self.goal_site);

@@ -82,17 +82,13 @@ impl Task for LeverPull {
     }
 
     fn sample_init(&self, rng: &mut ChaCha8Rng) -> Init {
-        let mut init = Init::default();
-        init.positions.insert("lever".into(), uniform(rng, LEVER_LOW, LEVER_HIGH));
-        init
+        Init::of([("lever", uniform(rng, LEVER_LOW, LEVER_HIGH))])
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.common.corner.apply(world);
         let lever = init.get("lever")?;
-        self.common.target = add(lever, GOAL_OFFSET);
+        self.common.set_goal(world, add(lever, GOAL_OFFSET), self.goal_site);
         super::set_model_body_pos(world, self.lever, lever);
-        super::set_model_site_pos(world, self.goal_site, self.common.target);
         Ok(())
     }
 

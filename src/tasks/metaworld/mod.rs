@@ -161,22 +161,29 @@ struct Controller {
     noise: ExpertNoise,
     rng: ChaCha8Rng,
     normal: Normal<f64>,
+    offset: Option<[f64; 3]>,
 }
 
 impl Controller {
     fn new(noise: ExpertNoise, seed: u64) -> Self {
-        Self { noise, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x4D57_5F45), normal: Normal::new(0.0, 1.0).unwrap() }
+        Self { noise, rng: ChaCha8Rng::seed_from_u64(seed ^ 0x4D57_5F45), normal: Normal::new(0.0, 1.0).unwrap(), offset: None }
     }
 
-    /// A per-episode offset (x, y), up to `noise.offset` metres, for the
-    /// parts of a path where precision does not matter.
-    fn draw_offset(&mut self) -> [f64; 3] {
-        let o = self.noise.offset;
-        if o <= 0.0 {
-            return [0.0; 3];
+    /// The episode's offset (x, y), up to `noise.offset` metres, for the
+    /// parts of a path where precision does not matter. Drawn at the first
+    /// call, before that step's action noise, from the same stream.
+    fn episode_offset(&mut self) -> [f64; 3] {
+        if let Some(o) = self.offset {
+            return o;
         }
-        let mut u = || (self.normal.sample(&mut self.rng) * 0.5).clamp(-1.0, 1.0) * o;
-        [u(), u(), 0.0]
+        let o = self.noise.offset;
+        let offset = if o <= 0.0 {
+            [0.0; 3]
+        } else {
+            let mut u = || (self.normal.sample(&mut self.rng) * 0.5).clamp(-1.0, 1.0) * o;
+            [u(), u(), 0.0]
+        };
+        *self.offset.insert(offset)
     }
 
     fn action(&mut self, hand: [f64; 3], target: [f64; 3], p: f64, grip: f64) -> Vec<f64> {
@@ -207,6 +214,15 @@ struct Common {
 impl Common {
     fn new(world: &World, objects: Vec<usize>) -> Result<Self, SimError> {
         Ok(Self { target: [0.0; 3], objects, corner: Corner::new(world)? })
+    }
+
+    /// The start of every reset: the turned camera, the episode's goal, and
+    /// the site that marks it (as Meta-World does, the site's *local*
+    /// position gets the world target).
+    fn set_goal(&mut self, world: &mut World, target: [f64; 3], goal_site: usize) {
+        self.corner.apply(world);
+        self.target = target;
+        set_model_site_pos(world, goal_site, target);
     }
 }
 

@@ -111,10 +111,8 @@ impl Task for StickPull {
     }
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
-        self.common.corner.apply(world);
         init.get("stick")?;
-        self.common.target = init.get("goal")?;
-        super::set_model_site_pos(world, self.goal_site, self.common.target);
+        self.common.set_goal(world, init.get("goal")?, self.goal_site);
         Ok(())
     }
 
@@ -174,7 +172,6 @@ impl Task for StickPull {
             insertion: self.insertion,
             goal_site: self.goal_site,
             control: Controller::new(noise, seed),
-            offset: None,
             stage: Stage::Above,
         })
     }
@@ -206,13 +203,12 @@ struct StickPullExpert {
     insertion: usize,
     goal_site: usize,
     control: Controller,
-    offset: Option<[f64; 3]>,
     stage: Stage,
 }
 
 impl Expert for StickPullExpert {
     fn act(&mut self, world: &World, robot: &dyn Robot) -> Vec<f64> {
-        let offset = *self.offset.get_or_insert_with(|| self.control.draw_offset());
+        let offset = self.control.episode_offset();
         let hand = hand_pos(world, robot);
         let stick = add(world.body_pos(self.stick), [-0.015, 0.0, 0.03]);
         let handle = world.site_pos(self.insertion);
