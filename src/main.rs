@@ -409,6 +409,12 @@ enum EvalCommand {
         /// Flows drawn and averaged per generated flow (default: the run's flow.model.samples).
         #[arg(long)]
         samples: Option<usize>,
+        /// Classifier-free guidance scale (default: the run's flow.model.guidance; 1: no guidance).
+        #[arg(long)]
+        guidance: Option<f32>,
+        /// DDIM steps (default: the run's flow.model.ddim_steps; train-rl's flows use rl.ddim_steps).
+        #[arg(long)]
+        ddim_steps: Option<usize>,
         /// Skip the rows with a condition left out (each costs as much as the model's row).
         #[arg(long)]
         no_ablations: bool,
@@ -591,8 +597,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Eval { command: Some(EvalCommand::Tracker { checkpoint, dataset, frame_step, online, stride, device }), common, .. } => {
             commands::tracker::eval_tracker(&checkpoint, &dataset, frame_step, online, stride, device, common.json)
         }
-        Command::Eval { command: Some(EvalCommand::Flow { checkpoint, dataset, seed, samples, no_ablations, device }), common, .. } => {
-            commands::flow::eval(&checkpoint, &dataset, seed, genflow::diffusion::EvalOptions { ablations: !no_ablations, samples }, device, common.json).map(|_| ())
+        Command::Eval { command: Some(EvalCommand::Flow { checkpoint, dataset, seed, samples, guidance, ddim_steps, no_ablations, device }), common, .. } => {
+            let opts = genflow::diffusion::EvalOptions { ablations: !no_ablations, samples, guidance, ddim_steps };
+            commands::flow::eval(&checkpoint, &dataset, seed, opts, device, common.json).map(|_| ())
         }
         Command::Eval { command: None, checkpoint, episodes, noise, sweep, starts, trace, device, common } => {
             let Some(checkpoint) = checkpoint else { anyhow::bail!("eval: give --checkpoint runs/NAME (a train-rl run), or use `eval flow` / `eval tracker`") };

@@ -82,6 +82,16 @@ fn train_generate_and_evaluate_on_a_tiny_dataset() {
     let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
     assert_eq!(e["samples"], 2);
     assert_eq!(e["rows"].as_array().unwrap().len(), 5, "{eval}");
+    // Sampling settings other than the run's: recorded, and they change the draw.
+    let other = ok(&["eval", "flow", "--checkpoint", centred.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--samples", "2", "--no-ablations", "--guidance", "0", "--ddim-steps", "2", "--json"]);
+    let o: serde_json::Value = serde_json::from_str(other.trim()).unwrap();
+    assert_eq!((o["guidance"].as_f64(), o["ddim_steps"].as_u64()), (Some(0.0), Some(2)), "{other}");
+    assert_ne!(o["rows"][0]["errors"], e["rows"][0]["errors"], "the model row with other sampling settings");
+    assert_eq!(o["rows"][1]["errors"], e["rows"][1]["errors"], "the autoencoder's row does not sample");
+    for (flag, value) in [("--guidance", "-1"), ("--ddim-steps", "0")] {
+        let bad = genflow(&["eval", "flow", "--checkpoint", centred.to_str().unwrap(), "--dataset", d.to_str().unwrap(), &format!("{flag}={value}")]);
+        assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains(flag), "{flag} {value}");
+    }
     let bad = genflow(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--set", "flow.model.samples=0"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("flow.model.samples"));
     assert!(!dir.join("bad").exists(), "nothing written for a refused config");

@@ -33,7 +33,7 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
     let rows = crate::diffusion::train(&cfg.flow, &dataset, &flow_dir, cfg.pipeline.flow_stage, kind, cfg.seed, super::report_for(json))?;
     super::train::summarise(&rows, &flow_dir, json)?;
     // The ablation rows would triple the evaluation; `eval flow` has them.
-    let flow_eval = super::flow::eval(&flow_dir, &dataset, cfg.seed, crate::diffusion::EvalOptions { ablations: false, samples: None }, kind, json)?;
+    let flow_eval = super::flow::eval(&flow_dir, &dataset, cfg.seed, crate::diffusion::EvalOptions { ablations: false, samples: None, guidance: None, ddim_steps: None }, kind, json)?;
     times.push(("train-flow + eval flow", t.elapsed().as_secs_f64()));
 
     eprintln!("[3/4] train-rl -> {}", rl_dir.display());

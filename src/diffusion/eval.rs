@@ -40,6 +40,9 @@ pub struct EvalFlow {
     pub seed: u64,
     /// Flows drawn and averaged per generated flow.
     pub samples: usize,
+    /// The classifier-free guidance scale and DDIM steps the flows were drawn with.
+    pub guidance: f32,
+    pub ddim_steps: usize,
     /// The model, the model with one condition left out at sampling, and the
     /// floors: the true flow through the autoencoder alone, the oracle point
     /// predictor, the mean flow of the training episodes and zero motion.
@@ -80,6 +83,11 @@ pub struct EvalOptions {
     pub ablations: bool,
     /// Flows drawn and averaged per generated flow; `None`: the run's `flow.model.samples`.
     pub samples: Option<usize>,
+    /// Classifier-free guidance scale; `None`: the run's `flow.model.guidance`.
+    pub guidance: Option<f32>,
+    /// DDIM steps; `None`: the run's `flow.model.ddim_steps` (train-rl's
+    /// flows may use fewer: `rl.ddim_steps`).
+    pub ddim_steps: Option<usize>,
 }
 
 /// Held-out episodes of the run: generated flow vs truth on the filtered
@@ -104,6 +112,18 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions,
             bail!("--samples: expected at least 1 flow per generated flow, got 0");
         }
         sampling.samples = k;
+    }
+    if let Some(g) = opts.guidance {
+        if !g.is_finite() || g < 0.0 {
+            bail!("--guidance: expected a finite scale >= 0 (1: the conditional model alone), got {g}");
+        }
+        sampling.guidance = g;
+    }
+    if let Some(k) = opts.ddim_steps {
+        if k == 0 {
+            bail!("--ddim-steps: expected at least 1 step, got 0");
+        }
+        sampling.steps = k;
     }
     let train: Vec<usize> = st.train_episodes.iter().copied().filter(|&i| i < ds.len()).collect();
     // Mean displacement per task over training episodes.
@@ -155,6 +175,8 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions,
         episodes: held.len(),
         seed,
         samples: sampling.samples,
+        guidance: sampling.guidance,
+        ddim_steps: sampling.steps,
         rows,
         seconds_per_flow: secs,
         picture: picture.unwrap_or_default(),
