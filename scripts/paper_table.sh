@@ -13,7 +13,10 @@
 #   BASELINES rewards beside genflow (default: sparse task-dense)
 #   SEEDS     seeds per cell (default: 0)
 #   JOBS      jobs at a time (default 1; each job is one task's pipeline and its baselines, in turn)
-#   EPISODES  held-out evaluation episodes for the baselines (default 20, as the pipeline's)
+#   EPISODES  held-out evaluation episodes for the baselines and the noise sweep (default 20, as the pipeline's)
+#   SWEEP_TASKS  tasks whose genflow run is also evaluated with the paper's four
+#             noise settings on the generated flow (`eval --sweep noise`; default:
+#             the five Im2Flow2Act tasks, as in the paper; empty: none)
 #   GENFLOW_BIN  a genflow binary to use instead of building one (e.g. a copy, so
 #             that rebuilding the checkout during the runs cannot change them)
 #
@@ -29,6 +32,7 @@ baselines="${BASELINES:-sparse task-dense}"
 seeds="${SEEDS:-0}"
 jobs="${JOBS:-1}"
 episodes="${EPISODES:-20}"
+sweep_tasks="${SWEEP_TASKS-pick-n-place pouring opening folding pivoting}"
 
 bash scripts/setup.sh
 if [ -n "${GENFLOW_BIN:-}" ]; then
@@ -53,6 +57,8 @@ for t in $tasks; do
     for s in $seeds; do
         dir="$out/$t"; [ "$s" = 0 ] || dir="$out/$t-s$s"
         job="'$bin' pipeline --config configs/tasks/$t.yaml --set seed=$s --out '$dir' > '$dir.log' 2>&1 && ( true"
+        # The sweep's first row is the run's own setting, on the same starts as the pipeline's eval.
+        case " $sweep_tasks " in *" $t "*) job="$job; '$bin' eval --checkpoint '$dir/rl' --sweep noise --episodes $episodes > '$dir-noise.log' 2>&1" ;; esac
         for b in $baselines; do
             bdir="$out/$t-$b"; [ "$s" = 0 ] || bdir="$out/$t-$b-s$s"
             job="$job; '$bin' train-rl --config configs/tasks/$t.yaml --reward $b --seed $s --flow-checkpoint '$dir/flow-model' --out '$bdir' > '$bdir.log' 2>&1 && '$bin' eval --checkpoint '$bdir' --episodes $episodes >> '$bdir.log' 2>&1"

@@ -41,16 +41,12 @@ fn scene(_robot: RobotKind) -> PathBuf {
 fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
     let mug_geom = world.geom_id("mug")?;
     let mug = world.geom_body(mug_geom);
-    let obj = world.body_id("obj")?;
-    let free = world.model().body_jntadr()[obj];
-    if free < 0 {
-        return Err(SimError::UnknownName { kind: "free joint of body", name: "obj".into() });
-    }
+    let (obj, free) = super::free_body(world, "obj")?;
     Ok(Box::new(CoffeePush {
         obj,
         mug,
         mug_geom,
-        mug_qpos: world.joint_qpos_addr(free as usize),
+        mug_qpos: world.joint_qpos_addr(free),
         machine: world.body_id("coffee_machine")?,
         goal_site: world.site_id("mug_goal")?,
         common: super::Common::new(world, vec![mug])?,

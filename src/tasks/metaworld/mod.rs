@@ -147,6 +147,16 @@ fn body_of_geom(world: &World, geom: &str) -> Result<usize, SimError> {
 
 /// The first child of `parent` (for the scenes' unnamed bodies that carry
 /// the geoms of a named one).
+/// A named body and its (first) joint, the free joint a reset places it with.
+fn free_body(world: &World, name: &str) -> Result<(usize, usize), SimError> {
+    let body = world.body_id(name)?;
+    let joint = world.model().body_jntadr()[body];
+    if joint < 0 {
+        return Err(SimError::UnknownName { kind: "free joint of body", name: name.into() });
+    }
+    Ok((body, joint as usize))
+}
+
 fn child_of(world: &World, parent: usize, what: &str) -> Result<usize, SimError> {
     let parents = world.model().body_parentid();
     (0..parents.len())

@@ -49,11 +49,7 @@ fn scene(_robot: RobotKind) -> PathBuf {
 }
 
 fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
-    let stick = world.body_id("stick")?;
-    let free = world.model().body_jntadr()[stick];
-    if free < 0 {
-        return Err(SimError::UnknownName { kind: "free joint of body", name: "stick".into() });
-    }
+    let (stick, free) = super::free_body(world, "stick")?;
     let kettle = world.body_id("object")?;
     let stick_geoms = super::body_of_geom(world, "objGeom")?;
     let kettle_geoms = super::child_of(world, kettle, "object")?;
@@ -61,8 +57,8 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
     Ok(Box::new(StickPull {
         stick,
         stick_geoms,
-        stick_qpos: world.joint_qpos_addr(free as usize),
-        stick_qvel: world.joint_dof_addr(free as usize),
+        stick_qpos: world.joint_qpos_addr(free),
+        stick_qvel: world.joint_dof_addr(free),
         kettle_qpos: world.joint_qpos_addr(slide_x),
         kettle_qvel: world.joint_dof_addr(slide_x),
         stick_end: world.site_id("stick_end")?,
