@@ -203,20 +203,7 @@ impl Robot for Sawyer {
     }
 
     fn touched_bodies(&self, world: &World) -> Vec<usize> {
-        let mut out: Vec<usize> = world
-            .contact_bodies()
-            .filter_map(|(a, b)| {
-                let (a_r, b_r) = (a >= 0 && self.bodies.contains(&(a as usize)), b >= 0 && self.bodies.contains(&(b as usize)));
-                match (a_r, b_r) {
-                    (true, false) if b >= 0 => Some(b as usize),
-                    (false, true) if a >= 0 => Some(a as usize),
-                    _ => None,
-                }
-            })
-            .collect();
-        out.sort_unstable();
-        out.dedup();
-        out
+        world.bodies_touching(&self.bodies)
     }
 
     /// Both finger pads touch the body (Meta-World's `touching_object` on each pad).

@@ -270,20 +270,7 @@ impl Robot for Ur5 {
     }
 
     fn touched_bodies(&self, world: &World) -> Vec<usize> {
-        let mut out: Vec<usize> = world
-            .contact_bodies()
-            .filter_map(|(a, b)| {
-                let inside = |x: i64| x >= 0 && self.bodies.contains(&(x as usize));
-                match (inside(a), inside(b)) {
-                    (true, false) if b >= 0 => Some(b as usize),
-                    (false, true) if a >= 0 => Some(a as usize),
-                    _ => None,
-                }
-            })
-            .collect();
-        out.sort_unstable();
-        out.dedup();
-        out
+        world.bodies_touching(&self.bodies)
     }
 
     /// Both fingers touch the body while the gripper is closing.

@@ -242,6 +242,23 @@ impl World {
             (b(c.geom[0]), b(c.geom[1]))
         })
     }
+
+    /// The bodies outside `own` (a robot's bodies) that touch one of `own`'s,
+    /// sorted, each once.
+    pub fn bodies_touching(&self, own: &[usize]) -> Vec<usize> {
+        let inside = |x: i64| x >= 0 && own.contains(&(x as usize));
+        let mut out: Vec<usize> = self
+            .contact_bodies()
+            .filter_map(|(a, b)| match (inside(a), inside(b)) {
+                (true, false) if b >= 0 => Some(b as usize),
+                (false, true) if a >= 0 => Some(a as usize),
+                _ => None,
+            })
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
 }
 
 fn strip_prefix(message: &str) -> String {

@@ -182,7 +182,7 @@ impl Task for Folding {
     }
 
     fn ee_start(&self) -> Option<[f64; 3]> {
-        Some([0.45, 0.0, 0.25])
+        Some(super::TABLETOP_TOOL_START)
     }
 
     fn object_bodies(&self) -> &[usize] {

@@ -120,6 +120,10 @@ pub struct StateObs {
     pub goal: [f64; 3],
 }
 
+/// Where the tool starts in the tabletop scenes (pick-n-place, pouring,
+/// folding): over the middle of the table, 25 cm up.
+pub const TABLETOP_TOOL_START: [f64; 3] = [0.45, 0.0, 0.25];
+
 pub trait Task: Send {
     fn spec(&self) -> &'static TaskSpec;
     /// Draws an initial condition from the task's reset distribution.
