@@ -934,6 +934,11 @@ fn report_tables_the_runs_from_their_own_records() {
     assert!(row("GenFlowRL (paper)").starts_with("| GenFlowRL (paper) | 100 | 100 | 100 | 95 | 90 |"), "{md}");
     assert!(md.contains("## Noise on the generated flow") && md.contains("| none | "), "{md}");
     assert!(md.contains("`pnp-genflow`") && md.contains("`nested/pnp-sparse`") && md.contains("[eval.gif](pnp-genflow/eval.gif)"), "{md}");
+    // The training episodes' count is train.csv's, row for row.
+    let csv = std::fs::read_to_string(shaped.join("train.csv")).unwrap();
+    let (all, won) = (csv.lines().count() - 1, csv.lines().skip(1).filter(|l| l.split(',').nth(3) == Some("true")).count());
+    let run_row = md.lines().find(|l| l.starts_with("| `pnp-genflow` |")).unwrap();
+    assert!(run_row.contains(&format!("| {won} / {all}")), "{run_row}\n{csv}");
     let png = image::open(runs.join("success_curves.png")).unwrap().to_rgb8();
     assert!(png.width() >= 720 && png.height() >= 450, "{:?}", png.dimensions());
 

@@ -93,6 +93,18 @@ pub struct RunResult {
     pub seconds: f64,
     pub heldout: Option<HeldOut>,
     pub evals: Vec<EvalRow>,
+    /// Training episodes (`train.csv`'s rows), those that succeeded, and the
+    /// frame at the end of the first that did.
+    pub episodes: usize,
+    pub successes: usize,
+    pub first_success: Option<usize>,
+}
+
+/// The columns of `train.csv` the report reads (the rest are left unread).
+#[derive(Deserialize)]
+struct EpisodeRow {
+    frame: usize,
+    success: bool,
 }
 
 /// Every train-rl run folder below `root` (`root` itself included), by path.
@@ -138,6 +150,7 @@ fn read_run(dir: &Path) -> Result<RunResult> {
     let state: RlState = crate::io::read_run_state(dir, "train-rl")?;
     let heldout_path = dir.join(HELDOUT_FILE);
     let heldout = if heldout_path.is_file() { Some(read_json(&heldout_path, "genflow eval record")?) } else { None };
+    let episodes: Vec<EpisodeRow> = read_csv(&dir.join("train.csv"))?;
     Ok(RunResult {
         dir: dir.to_path_buf(),
         task: cfg.rl.task.clone(),
@@ -149,6 +162,9 @@ fn read_run(dir: &Path) -> Result<RunResult> {
         seconds: state.seconds,
         heldout,
         evals: read_csv(&dir.join("eval.csv"))?,
+        episodes: episodes.len(),
+        successes: episodes.iter().filter(|e| e.success).count(),
+        first_success: episodes.iter().find(|e| e.success).map(|e| e.frame),
     })
 }
 
@@ -216,7 +232,7 @@ pub fn markdown(runs: &[RunResult], base: &Path, grid_png: Option<&str>) -> Stri
     if let Some(png) = grid_png {
         md.push_str(&format!("\n## Training evaluations\n\n![success curves]({png})\n"));
     }
-    md.push_str("\n## Runs\n\n| run | task | robot | reward | seed | frames | train-rl time | held-out success | rollout |\n|---|---|---|---|---|---|---|---|---|\n");
+    md.push_str("\n## Runs\n\nTraining episodes: how many `train.csv` has, how many of them succeeded, and the frame at the end of the first that did.\n\n| run | task | robot | reward | seed | frames | train-rl time | training episodes: succeeded / all (first at frame) | held-out success | rollout |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in runs {
         let frames = if r.frames >= r.target_frames { r.frames.to_string() } else { format!("{} of {}", r.frames, r.target_frames) };
         let held = match &r.heldout {
@@ -225,7 +241,8 @@ pub fn markdown(runs: &[RunResult], base: &Path, grid_png: Option<&str>) -> Stri
         };
         let gif = r.dir.join("eval.gif");
         let gif = if gif.is_file() { format!("[eval.gif]({})", rel(&gif)) } else { String::new() };
-        md.push_str(&format!("| `{}` | {} | {} | {} | {} | {frames} | {:.0} min | {held} | {gif} |\n", rel(&r.dir), r.task, r.robot.name(), r.reward.name(), r.seed, r.seconds / 60.0));
+        let train = format!("{} / {}{}", r.successes, r.episodes, r.first_success.map_or(String::new(), |f| format!(" ({f})")));
+        md.push_str(&format!("| `{}` | {} | {} | {} | {} | {frames} | {:.0} min | {train} | {held} | {gif} |\n", rel(&r.dir), r.task, r.robot.name(), r.reward.name(), r.seed, r.seconds / 60.0));
     }
     md
 }
