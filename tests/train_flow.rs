@@ -152,6 +152,60 @@ fn a_killed_training_resumes_from_its_last_checkpoint() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// With `flow.ema_decay` the denoiser's moving average is kept beside its
+/// weights, saved with every checkpoint, and a run stopped between stages
+/// and killed mid-stage ends with the same weights, average and AdamW
+/// moments as one that ran straight through.
+#[test]
+fn the_weights_average_is_kept_and_resumed_exactly() {
+    let dir = std::env::temp_dir().join(format!("genflow-train-ema-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = tiny_config(&dir, 400);
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("  vae: {steps: 400,", "  vae: {steps: 10,");
+    std::fs::write(&cfg, text).unwrap();
+    let (c, d, run) = (cfg.to_str().unwrap(), dir.join("data"), dir.join("run"));
+    ok(&["collect", "--config", c, "--out", d.to_str().unwrap()]);
+    let args = |out: &Path| -> Vec<String> {
+        ["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", out.to_str().unwrap(), "--stage", "joint", "--set", "flow.ema_decay=0.9"].iter().map(|s| s.to_string()).collect()
+    };
+    // The vae stage in a process of its own, so that the joint stage starts in a fresh one.
+    let vae_args = args(&run).into_iter().map(|a| if a == "joint" { "vae".to_string() } else { a }).collect::<Vec<_>>();
+    ok(&vae_args.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_genflow")).args(args(&run)).spawn().unwrap();
+    let state = run.join("state.json");
+    let t0 = std::time::Instant::now();
+    loop {
+        if let Ok(s) = std::fs::read_to_string(&state) {
+            let v: serde_json::Value = serde_json::from_str(&s).unwrap_or_default();
+            if v["current"][0] == "joint" && v["current"][1].as_u64().is_some_and(|s| s >= 6) {
+                break;
+            }
+        }
+        assert!(t0.elapsed().as_secs() < 120, "no joint checkpoint appeared");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    assert!(v["current"][1].as_u64().unwrap() < 400, "killed mid-stage: {v}");
+    let argv = args(&run);
+    ok(&argv.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    let straight = dir.join("straight");
+    let argv = args(&straight);
+    ok(&argv.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    for file in ["denoiser.safetensors", "denoiser_ema.safetensors", "optimizer.bpk"] {
+        same_file(&straight, &run, file);
+    }
+    assert_ne!(std::fs::read(run.join("denoiser.safetensors")).unwrap(), std::fs::read(run.join("denoiser_ema.safetensors")).unwrap(), "the average is not the last weights");
+    // Sampling reads the average; a bad decay is refused before anything is written.
+    ok(&["eval", "flow", "--checkpoint", run.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--no-ablations"]);
+    let bad = genflow(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--set", "flow.ema_decay=1.0"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("flow.ema_decay"));
+    assert!(!dir.join("bad").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// A run folder that no longer matches (another dataset, a corrupt record
 /// or weights file) is refused with the file named, not trained into.
 #[test]

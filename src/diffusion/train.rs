@@ -10,7 +10,8 @@
 //! - `all`: vae, decoder, spatial, motion in turn.
 //!
 //! A run folder holds the resolved config, `metrics.csv`, `loss.png`, the
-//! weights (`autoencoder.safetensors`, `denoiser.safetensors`, SafeTensors)
+//! weights (`autoencoder.safetensors`, `denoiser.safetensors` and, with
+//! `flow.ema_decay`, their moving average `denoiser_ema.safetensors`)
 //! and `state.json`. A killed run, started again, resumes from the last
 //! checkpoint (weights, AdamW's moments in `optimizer.bpk`, stage, step,
 //! committed together) and ends with the tensors an uninterrupted run ends
@@ -106,6 +107,12 @@ pub struct TrainFlowConfig {
     /// their paper); absent: the plain mean squared error.
     #[serde(default)]
     pub min_snr_gamma: Option<f64>,
+    /// Decay of an exponential moving average of the denoiser's weights,
+    /// kept beside them (`denoiser_ema.safetensors`) and used for sampling
+    /// and validation, e.g. 0.99 (lower for a stage's first steps: (1 + step)
+    /// / (10 + step) while that is smaller); absent: the weights as trained.
+    #[serde(default)]
+    pub ema_decay: Option<f64>,
     /// Every k-th episode is held out for validation.
     pub holdout_every: usize,
     pub val_every: usize,
@@ -131,6 +138,11 @@ impl TrainFlowConfig {
         }
         if !(0.0..=1.0).contains(&self.cond_drop) {
             bail!("flow.cond_drop: expected a probability in 0..=1, got {}", self.cond_drop);
+        }
+        if let Some(d) = self.ema_decay {
+            if !(d > 0.0 && d < 1.0) {
+                bail!("flow.ema_decay: expected a decay in (0, 1), e.g. 0.99, got {d}");
+            }
         }
         if let Some(g) = self.min_snr_gamma {
             if !(g > 0.0 && g.is_finite()) {
@@ -201,7 +213,7 @@ impl Run {
 
     pub fn load_autoencoder(&self, device: &Device) -> Result<Autoencoder> {
         let mut ae = self.config.model.init_autoencoder(device);
-        load(&mut ae, &self.dir.join("autoencoder.safetensors"))?;
+        load(&mut ae, &self.dir.join(AUTOENCODER_FILE))?;
         Ok(ae)
     }
 
@@ -214,9 +226,11 @@ impl Run {
         Ok(LatentSpace { scale, mean: self.state.latent_mean.clone().filter(|_| self.config.model.centre_latents) })
     }
 
+    /// The denoiser to sample with: the weights' moving average where the
+    /// run keeps one, else the weights as trained.
     pub fn load_denoiser(&self, device: &Device) -> Result<Denoiser> {
         let mut d = self.config.model.init_denoiser(self.state.image_size, device);
-        load(&mut d, &self.dir.join("denoiser.safetensors"))?;
+        load(&mut d, &self.dir.join(denoiser_file(self.config.ema_decay.is_some())))?;
         Ok(d)
     }
 }
@@ -410,11 +424,32 @@ pub fn dataset_filters(m: &crate::data::Manifest) -> Option<crate::flow::FilterC
     m.config.get("filters").and_then(|f| serde_json::from_value(f.clone()).ok())
 }
 
+/// The moving average's decay after `step` steps of a stage: `decay`, held
+/// lower while the stage is young ((1 + step) / (10 + step), as diffusers'
+/// EMA warms up), so that a short stage's average is not its first weights.
+fn ema_decay_at(decay: f64, step: usize) -> f64 {
+    decay.min((1 + step) as f64 / (10 + step) as f64)
+}
+
+const AUTOENCODER_FILE: &str = "autoencoder.safetensors";
+const DENOISER_FILE: &str = "denoiser.safetensors";
+const DENOISER_EMA_FILE: &str = "denoiser_ema.safetensors";
+
+/// The denoiser weights sampling reads: their moving average where there is one.
+fn denoiser_file(ema: bool) -> &'static str {
+    if ema {
+        DENOISER_EMA_FILE
+    } else {
+        DENOISER_FILE
+    }
+}
+
 /// Fails, naming the file, when the weights a finished stage wrote do not load.
 fn check_weights(cfg: &TrainFlowConfig, dir: &Path, s: Stage, state: &RunState, device: &Device) -> Result<()> {
     match s {
-        Stage::Vae | Stage::Decoder => load(&mut cfg.model.init_autoencoder(device), &dir.join("autoencoder.safetensors")),
-        _ => load(&mut cfg.model.init_denoiser(state.image_size, device), &dir.join("denoiser.safetensors")),
+        Stage::Vae | Stage::Decoder => load(&mut cfg.model.init_autoencoder(device), &dir.join(AUTOENCODER_FILE)),
+        _ => load(&mut cfg.model.init_denoiser(state.image_size, device), &dir.join(DENOISER_FILE))
+            .and_then(|_| if cfg.ema_decay.is_some() { load(&mut cfg.model.init_denoiser(state.image_size, device), &dir.join(DENOISER_EMA_FILE)) } else { Ok(()) }),
     }
     .with_context(|| format!("the {} stage, trained before", s.name()))
 }
@@ -482,9 +517,8 @@ impl StageRun<'_> {
         step: &Step,
         bar: &indicatif::ProgressBar,
         validate: impl FnOnce() -> Option<f64>,
-        model: impl FnOnce() -> M,
+        weights: impl FnOnce() -> Vec<(&'static str, M)>,
         opt: &ModuleOptimizer,
-        path: &Path,
         state: &mut RunState,
         rows: &mut Vec<MetricRow>,
     ) -> Result<()> {
@@ -501,7 +535,9 @@ impl StageRun<'_> {
             state.current = Some((self.s, step.done));
             let commit = self.run.checkpoint()?;
             let stage = commit.staging();
-            save(&model(), &stage.join(path.file_name().expect("a weights file name")))?;
+            for (file, module) in weights() {
+                save(&module, &stage.join(file))?;
+            }
             save_optimizer(opt, &stage.join(OPTIMIZER_FILE))?;
             crate::io::write_csv(&stage.join("metrics.csv"), rows)?;
             write_state(stage, state)?;
@@ -541,7 +577,8 @@ impl StageRun<'_> {
     fn autoencoder(&self, state: &mut RunState, start: usize, rows: &mut Vec<MetricRow>) -> Result<()> {
         let sc = self.cfg.stage(self.s);
         let ad = self.device.clone().autodiff();
-        let path = self.run.path().join("autoencoder.safetensors");
+        let path = self.run.path().join(AUTOENCODER_FILE);
+        ad.seed(self.seed ^ ((self.s as u64) << 56) ^ 0x1417);
         let mut ae = with_stable_ids(self.cfg.model.init_autoencoder(&ad), "autoencoder");
         if start > 0 || self.s == Stage::Decoder {
             load(&mut ae, &path).context("the autoencoder to continue from")?;
@@ -563,7 +600,7 @@ impl StageRun<'_> {
             let grads = GradientsParams::from_grads(loss.backward(), &ae);
             ae = opt.step(sc.lr_at(step), ae, grads);
             let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
-            self.after_step(&step, &bar, || self.validate_ae(&ae.valid()), || ae.valid(), &opt, &path, state, rows)?;
+            self.after_step(&step, &bar, || self.validate_ae(&ae.valid()), || vec![(AUTOENCODER_FILE, ae.valid())], &opt, state, rows)?;
         }
         bar.finish_and_clear();
         Ok(())
@@ -589,7 +626,7 @@ impl StageRun<'_> {
         let ad = self.device.clone().autodiff();
         let ae = {
             let mut a = self.cfg.model.init_autoencoder(self.device);
-            load(&mut a, &self.run.path().join("autoencoder.safetensors")).context("the trained autoencoder (train the vae stage first)")?;
+            load(&mut a, &self.run.path().join(AUTOENCODER_FILE)).context("the trained autoencoder (train the vae stage first)")?;
             a
         };
         // The autoencoder is frozen here and encodes to its posterior mean,
@@ -603,11 +640,25 @@ impl StageRun<'_> {
         let scale = *state.latent_scale.get_or_insert_with(|| latents.unit_variance_scale(16, mean.as_deref()));
         let space = LatentSpace { scale, mean };
         let prediction = self.cfg.model.prediction;
-        let path = self.run.path().join("denoiser.safetensors");
+        let path = self.run.path().join(DENOISER_FILE);
+        // The first weights from (seed, stage) alone: a run resumed at the
+        // stage's start draws what an uninterrupted one draws after the
+        // stage before.
+        ad.seed(self.seed ^ ((self.s as u64) << 56) ^ 0x1417);
         let mut model = with_stable_ids(self.cfg.model.init_denoiser(state.image_size, &ad), "denoiser");
         if start > 0 || matches!(self.s, Stage::Motion) {
             load(&mut model, &path).context("the denoiser to continue from (train the spatial stage first)")?;
         }
+        // The average starts at the stage's first weights and is saved with every checkpoint.
+        let mut ema = match self.cfg.ema_decay {
+            Some(_) if start > 0 => {
+                let mut e = self.cfg.model.init_denoiser(state.image_size, self.device);
+                load(&mut e, &self.run.path().join(DENOISER_EMA_FILE)).context("the weights' moving average to continue from")?;
+                Some(e)
+            }
+            Some(_) => Some(model.valid()),
+            None => None,
+        };
         let motion = matches!(self.s, Stage::Motion | Stage::Joint);
         if self.s == Stage::Motion {
             model.unet = model.unet.freeze_spatial();
@@ -639,8 +690,18 @@ impl StageRun<'_> {
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = opt.step(sc.lr_at(step), model, grads);
+            if let (Some(d), Some(e)) = (self.cfg.ema_decay, ema.take()) {
+                ema = Some(crate::nn::ema_update(e, &model.valid(), ema_decay_at(d, step)));
+            }
             let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
-            self.after_step(&step, &bar, || self.validate_denoiser(&val_latents, &model.valid(), &space, motion), || model.valid(), &opt, &path, state, rows)?;
+            // Validation scores the weights that sampling will use.
+            let sampled = || ema.clone().unwrap_or_else(|| model.valid());
+            let weights = || {
+                let mut w = vec![(DENOISER_FILE, model.valid())];
+                w.extend(ema.clone().map(|e| (DENOISER_EMA_FILE, e)));
+                w
+            };
+            self.after_step(&step, &bar, || self.validate_denoiser(&val_latents, &sampled(), &space, motion), weights, &opt, state, rows)?;
         }
         bar.finish_and_clear();
         Ok(())
@@ -671,6 +732,13 @@ impl StageRun<'_> {
 mod tests {
     use super::*;
     use crate::diffusion::{AutoencoderConfig, Reconstruction};
+
+    #[test]
+    fn the_average_warms_up_then_keeps_its_decay() {
+        assert_eq!(ema_decay_at(0.99, 0), 0.1);
+        assert!((ema_decay_at(0.99, 90) - 0.91).abs() < 1e-12);
+        assert_eq!(ema_decay_at(0.99, 5000), 0.99);
+    }
 
     #[test]
     fn min_snr_weights_cap_only_the_low_noise_steps() {

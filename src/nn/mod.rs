@@ -7,6 +7,7 @@ mod attention;
 mod checkpoint;
 pub mod dense;
 mod device;
+mod ema;
 mod embedding;
 mod lora;
 mod optim_state;
@@ -16,6 +17,7 @@ mod schedule;
 pub use attention::{Attention, AttentionConfig};
 pub use checkpoint::{load_module, save_module};
 pub use device::{device, ComputeDevice};
+pub use ema::ema_update;
 #[cfg(test)]
 pub(crate) use device::seeded_for_test;
 pub use embedding::{sincos_2d, sinusoidal, sinusoidal_tensor};
