@@ -153,9 +153,10 @@ fn a_killed_training_resumes_from_its_last_checkpoint() {
 }
 
 /// With `flow.ema_decay` the denoiser's moving average is kept beside its
-/// weights, saved with every checkpoint, and a run stopped between stages
+/// weights and saved with every checkpoint; a run stopped between stages
 /// and killed mid-stage ends with the same weights, average and AdamW
-/// moments as one that ran straight through.
+/// moments as one that ran straight through, and its weights are those of
+/// training without the average.
 #[test]
 fn the_weights_average_is_kept_and_resumed_exactly() {
     let dir = std::env::temp_dir().join(format!("genflow-train-ema-{}", std::process::id()));
@@ -198,6 +199,13 @@ fn the_weights_average_is_kept_and_resumed_exactly() {
         same_file(&straight, &run, file);
     }
     assert_ne!(std::fs::read(run.join("denoiser.safetensors")).unwrap(), std::fs::read(run.join("denoiser_ema.safetensors")).unwrap(), "the average is not the last weights");
+    // Keeping the average changes nothing in training: without it, the same weights.
+    let plain = dir.join("plain");
+    let argv: Vec<String> = args(&plain).into_iter().take(9).collect();
+    assert_eq!(argv.last().map(String::as_str), Some("joint"));
+    ok(&argv.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    same_file(&plain, &run, "denoiser.safetensors");
+    assert!(!plain.join("denoiser_ema.safetensors").exists());
     // Sampling reads the average; a bad decay is refused before anything is written.
     ok(&["eval", "flow", "--checkpoint", run.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--no-ablations"]);
     let bad = genflow(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--set", "flow.ema_decay=1.0"]);

@@ -578,7 +578,6 @@ impl StageRun<'_> {
         let sc = self.cfg.stage(self.s);
         let ad = self.device.clone().autodiff();
         let path = self.run.path().join(AUTOENCODER_FILE);
-        ad.seed(self.seed ^ ((self.s as u64) << 56) ^ 0x1417);
         let mut ae = with_stable_ids(self.cfg.model.init_autoencoder(&ad), "autoencoder");
         if start > 0 || self.s == Stage::Decoder {
             load(&mut ae, &path).context("the autoencoder to continue from")?;
@@ -641,23 +640,21 @@ impl StageRun<'_> {
         let space = LatentSpace { scale, mean };
         let prediction = self.cfg.model.prediction;
         let path = self.run.path().join(DENOISER_FILE);
-        // The first weights from (seed, stage) alone: a run resumed at the
-        // stage's start draws what an uninterrupted one draws after the
-        // stage before.
-        ad.seed(self.seed ^ ((self.s as u64) << 56) ^ 0x1417);
         let mut model = with_stable_ids(self.cfg.model.init_denoiser(state.image_size, &ad), "denoiser");
         if start > 0 || matches!(self.s, Stage::Motion) {
             load(&mut model, &path).context("the denoiser to continue from (train the spatial stage first)")?;
         }
-        // The average starts at the stage's first weights and is saved with every checkpoint.
+        // The average starts at the weights after the stage's first step (a
+        // copy taken before it would draw the lazily initialised weights at
+        // another point of the device's random stream than training without
+        // one does) and is saved with every checkpoint.
         let mut ema = match self.cfg.ema_decay {
             Some(_) if start > 0 => {
                 let mut e = self.cfg.model.init_denoiser(state.image_size, self.device);
                 load(&mut e, &self.run.path().join(DENOISER_EMA_FILE)).context("the weights' moving average to continue from")?;
                 Some(e)
             }
-            Some(_) => Some(model.valid()),
-            None => None,
+            _ => None,
         };
         let motion = matches!(self.s, Stage::Motion | Stage::Joint);
         if self.s == Stage::Motion {
@@ -690,8 +687,11 @@ impl StageRun<'_> {
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = opt.step(sc.lr_at(step), model, grads);
-            if let (Some(d), Some(e)) = (self.cfg.ema_decay, ema.take()) {
-                ema = Some(crate::nn::ema_update(e, &model.valid(), ema_decay_at(d, step)));
+            if let Some(d) = self.cfg.ema_decay {
+                ema = Some(match ema.take() {
+                    Some(e) => crate::nn::ema_update(e, &model.valid(), ema_decay_at(d, step)),
+                    None => model.valid(),
+                });
             }
             let step = Step { done: step + 1, start, total: sc.steps, loss: value, t0 };
             // Validation scores the weights that sampling will use.
