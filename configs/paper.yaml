@@ -63,6 +63,7 @@ flow:
   epsilon: 1.0e-8
   cond_drop: 0.1
   min_snr_gamma: null        # the paper's plain MSE
+  ema_decay: null            # the last weights (no moving average)
   holdout_every: 10          # every 10th episode is held out
   val_every: 500
   checkpoint_every: 1000

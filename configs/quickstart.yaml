@@ -69,6 +69,7 @@ flow:
   epsilon: 1.0e-8
   cond_drop: 0.1
   min_snr_gamma: null       # e.g. 5: min-SNR loss weighting (Hang et al. 2023); null: the plain MSE. It helped on 262 episodes and hurt on this config's 36 (docs/results/flow-model.md)
+  ema_decay: null           # e.g. 0.99: sample from a moving average of the denoiser's weights (held-out ADE 8.68 -> 6.08 px on the pick-n-place data; docs/results/flow-model.md); null: the last weights
   holdout_every: 4           # every 4th episode is held out (25 of the quickstart's 100: enough to tell models apart)
   val_every: 50
   checkpoint_every: 100
