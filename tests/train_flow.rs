@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 mod common;
-use common::{csv_without, same_file, genflow, ok};
+use common::{csv_without, genflow, ok, same_file, scratch};
 
 
 
@@ -39,9 +39,7 @@ fn tiny_config(dir: &Path, steps: usize) -> PathBuf {
 
 #[test]
 fn train_generate_and_evaluate_on_a_tiny_dataset() {
-    let dir = std::env::temp_dir().join(format!("genflow-train-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("train");
     let cfg = tiny_config(&dir, 4);
     let (c, d, run) = (cfg.to_str().unwrap(), dir.join("data"), dir.join("run"));
     ok(&["collect", "--config", c, "--out", d.to_str().unwrap()]);
@@ -106,9 +104,7 @@ fn train_generate_and_evaluate_on_a_tiny_dataset() {
 
 #[test]
 fn a_killed_training_resumes_from_its_last_checkpoint() {
-    let dir = std::env::temp_dir().join(format!("genflow-train-kill-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("train-kill");
     let cfg = tiny_config(&dir, 400);
     let (c, d, run) = (cfg.to_str().unwrap(), dir.join("data"), dir.join("run"));
     ok(&["collect", "--config", c, "--out", d.to_str().unwrap()]);
@@ -159,9 +155,7 @@ fn a_killed_training_resumes_from_its_last_checkpoint() {
 /// training without the average.
 #[test]
 fn the_weights_average_is_kept_and_resumed_exactly() {
-    let dir = std::env::temp_dir().join(format!("genflow-train-ema-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("train-ema");
     let cfg = tiny_config(&dir, 400);
     let text = std::fs::read_to_string(&cfg).unwrap().replace("  vae: {steps: 400,", "  vae: {steps: 10,");
     std::fs::write(&cfg, text).unwrap();
@@ -218,9 +212,7 @@ fn the_weights_average_is_kept_and_resumed_exactly() {
 /// or weights file) is refused with the file named, not trained into.
 #[test]
 fn mismatched_or_corrupt_run_folders_are_refused_by_name() {
-    let dir = std::env::temp_dir().join(format!("genflow-train-bad-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("train-bad");
     let cfg = tiny_config(&dir, 2);
     let c = cfg.to_str().unwrap();
     let (d, other, run) = (dir.join("data"), dir.join("other"), dir.join("run"));
