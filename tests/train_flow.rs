@@ -201,7 +201,12 @@ fn the_weights_average_is_kept_and_resumed_exactly() {
     same_file(&plain, &run, "denoiser.safetensors");
     assert!(!plain.join("denoiser_ema.safetensors").exists());
     // Sampling reads the average; a bad decay is refused before anything is written.
-    ok(&["eval", "flow", "--checkpoint", run.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--no-ablations"]);
+    let eval = ok(&["eval", "flow", "--checkpoint", run.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--no-ablations", "--json"]);
+    let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
+    assert_eq!(e["weights"], "average", "{eval}");
+    let eval = ok(&["eval", "flow", "--checkpoint", plain.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--no-ablations", "--json"]);
+    let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
+    assert_eq!(e["weights"], "last", "{eval}");
     let bad = genflow(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--set", "flow.ema_decay=1.0"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("flow.ema_decay"));
     assert!(!dir.join("bad").exists());

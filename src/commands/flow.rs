@@ -98,8 +98,8 @@ pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions, kin
     let e = crate::diffusion::evaluate(checkpoint, dataset, seed, opts, kind)?;
     emit(&e, json, |e| {
         let mut s = format!(
-            "{} held-out episodes, sampling seed {}, {} draw(s) averaged per flow, guidance {}, {} DDIM steps ({:.2} s per generated flow); errors in pixels (end: the centroid at the last frame; reach: how far along the true last-frame translation it gets):\n{:<20} {:>8} {:>8} {:>12} {:>8} {:>7} {:>10} {:>10}\n",
-            e.episodes, e.seed, e.samples, e.guidance, e.ddim_steps, e.seconds_per_flow, "", "ADE", "FDE", "translation", "end", "reach", "rotation", "visibility"
+            "{} held-out episodes, sampling seed {}, {} draw(s) averaged per flow, guidance {}, {} DDIM steps, the {} weights ({:.2} s per generated flow); errors in pixels (end: the centroid at the last frame; reach: how far along the true last-frame translation it gets):\n{:<20} {:>8} {:>8} {:>12} {:>8} {:>7} {:>10} {:>10}\n",
+            e.episodes, e.seed, e.samples, e.guidance, e.ddim_steps, e.weights, e.seconds_per_flow, "", "ADE", "FDE", "translation", "end", "reach", "rotation", "visibility"
         );
         for r in &e.rows {
             let f = &r.errors;

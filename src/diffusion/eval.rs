@@ -43,6 +43,8 @@ pub struct EvalFlow {
     /// The classifier-free guidance scale and DDIM steps the flows were drawn with.
     pub guidance: f32,
     pub ddim_steps: usize,
+    /// Which denoiser weights sampled: `average` (the run keeps a moving average) or `last`.
+    pub weights: &'static str,
     /// The model, the model with one condition left out at sampling, and the
     /// floors: the true flow through the autoencoder alone, the oracle point
     /// predictor, the mean flow of the training episodes and zero motion.
@@ -177,6 +179,7 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions,
         samples: sampling.samples,
         guidance: sampling.guidance,
         ddim_steps: sampling.steps,
+        weights: if run.config.ema_decay.is_some() { "average" } else { "last" },
         rows,
         seconds_per_flow: secs,
         picture: picture.unwrap_or_default(),
