@@ -13,6 +13,6 @@ pub use appearance::{Appearance, AuthoredLook};
 pub use camera::{Camera, Intrinsics};
 pub use error::SimError;
 pub use render::{Frame, RenderQuality, Renderer, Segmentation};
-pub use world::{State, World};
+pub use world::{JointAddr, State, World};
 
 pub use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};

@@ -15,6 +15,13 @@ const STATE_SPEC: u32 = mjtState::mjSTATE_INTEGRATION as u32;
 #[derive(Clone, Debug, PartialEq)]
 pub struct State(pub Vec<f64>);
 
+/// Where one joint's coordinates start: in qpos and in qvel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct JointAddr {
+    pub qpos: usize,
+    pub dof: usize,
+}
+
 /// The data owns its model, so that per-episode model parameters (such as a
 /// weld's relative pose) can be set without rebuilding anything.
 pub type Data = MjData<Box<MjModel>>;
@@ -193,6 +200,12 @@ impl World {
     /// Address of a joint's first velocity coordinate in qvel.
     pub fn joint_dof_addr(&self, joint: usize) -> usize {
         self.model().jnt_dofadr()[joint] as usize
+    }
+
+    /// Both addresses of a joint, for a task that sets its position and
+    /// clears its velocity at a reset.
+    pub fn joint_addr(&self, joint: usize) -> JointAddr {
+        JointAddr { qpos: self.joint_qpos_addr(joint), dof: self.joint_dof_addr(joint) }
     }
 
     pub fn body_pos(&self, body: usize) -> [f64; 3] {

@@ -50,10 +50,9 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         nut_body,
         wrench,
         peg: world.body_id("peg")?,
-        peg_top: world.site_id("pegTop")?,
         nut_center: world.site_id("RoundNut")?,
         handle: world.site_id("RoundNut-8")?,
-        common: super::Common::new(world, vec![wrench])?,
+        common: super::Common::new(world, vec![wrench], "pegTop")?,
     }))
 }
 
@@ -62,10 +61,9 @@ pub struct Assembly {
     /// The body with the nut's geoms (`asmbly_peg`).
     wrench: usize,
     peg: usize,
-    peg_top: usize,
     nut_center: usize,
     handle: usize,
-    /// The goal is the peg top.
+    /// The goal (its site: `pegTop`) is the peg top.
     common: super::Common,
 }
 
@@ -89,7 +87,7 @@ impl Task for Assembly {
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
         init.get("nut")?;
         let peg_top = init.get("peg_top")?;
-        self.common.set_goal(world, peg_top, self.peg_top);
+        self.common.set_goal(world, peg_top);
         super::set_model_body_pos(world, self.peg, add(peg_top, [0.0, 0.0, -PEG_BELOW_TOP]));
         Ok(())
     }

@@ -48,8 +48,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         mug_geom,
         mug_qpos: world.joint_qpos_addr(free),
         machine: world.body_id("coffee_machine")?,
-        goal_site: world.site_id("mug_goal")?,
-        common: super::Common::new(world, vec![mug])?,
+        common: super::Common::new(world, vec![mug], "mug_goal")?,
     }))
 }
 
@@ -60,7 +59,6 @@ pub struct CoffeePush {
     mug_geom: usize,
     mug_qpos: usize,
     machine: usize,
-    goal_site: usize,
     common: super::Common,
 }
 
@@ -76,7 +74,7 @@ impl Task for CoffeePush {
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
         init.get("mug")?;
         let goal = init.get("goal")?;
-        self.common.set_goal(world, goal, self.goal_site);
+        self.common.set_goal(world, goal);
         super::set_model_body_pos(world, self.machine, add(goal, MACHINE_OFFSET));
         Ok(())
     }
@@ -124,7 +122,7 @@ impl Task for CoffeePush {
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
-        Box::new(CoffeePushExpert { obj: self.obj, goal_site: self.goal_site, control: Controller::new(noise, seed), stage: Stage::Above })
+        Box::new(CoffeePushExpert { obj: self.obj, goal_site: self.common.goal_site, control: Controller::new(noise, seed), stage: Stage::Above })
     }
 }
 

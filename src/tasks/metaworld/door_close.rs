@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use super::{add, dist, f32s, hand_pos, limits, scipy_quat, state, tcp, uniform, Controller, HAND_LOW, MAX_PATH_LENGTH};
 use crate::robots::{Robot, RobotKind, SawyerLimits};
-use crate::sim::{SimError, World};
+use crate::sim::{JointAddr, SimError, World};
 use crate::tasks::{metaworld_asset, Domain, Expert, ExpertNoise, Init, Phase, StateObs, Task, TaskSpec};
 
 pub const SPEC: TaskSpec = TaskSpec {
@@ -35,17 +35,14 @@ fn scene(_robot: RobotKind) -> PathBuf {
 }
 
 fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
-    let hinge = world.joint_id("doorjoint")?;
     let handle = world.geom_id("handle")?;
     let door_link = world.geom_body(handle);
     Ok(Box::new(DoorClose {
         door: world.body_id("door")?,
         door_link,
         handle,
-        hinge_qpos: world.joint_qpos_addr(hinge),
-        hinge_dof: world.joint_dof_addr(hinge),
-        goal_site: world.site_id("goal")?,
-        common: super::Common::new(world, vec![door_link])?,
+        hinge: world.joint_addr(world.joint_id("doorjoint")?),
+        common: super::Common::new(world, vec![door_link], "goal")?,
     }))
 }
 
@@ -55,10 +52,8 @@ pub struct DoorClose {
     /// The body with the handle's geom, which the flow tracks.
     door_link: usize,
     handle: usize,
-    /// The hinge's position and velocity addresses (opened at the reset).
-    hinge_qpos: usize,
-    hinge_dof: usize,
-    goal_site: usize,
+    /// The hinge (opened at the reset).
+    hinge: JointAddr,
     common: super::Common,
 }
 
@@ -73,15 +68,15 @@ impl Task for DoorClose {
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
         let door = init.get("door")?;
-        self.common.set_goal(world, add(door, GOAL_OFFSET), self.goal_site);
+        self.common.set_goal(world, add(door, GOAL_OFFSET));
         super::set_model_body_pos(world, self.door, door);
         Ok(())
     }
 
     fn after_robot_reset(&mut self, world: &mut World, _init: &Init) -> Result<(), SimError> {
         let d = world.data_mut();
-        d.qpos_mut()[self.hinge_qpos] = OPEN_ANGLE;
-        d.qvel_mut()[self.hinge_dof] = 0.0;
+        d.qpos_mut()[self.hinge.qpos] = OPEN_ANGLE;
+        d.qvel_mut()[self.hinge.dof] = 0.0;
         world.forward();
         Ok(())
     }
@@ -118,7 +113,7 @@ impl Task for DoorClose {
     }
 
     fn expert(&self, _robot: RobotKind, noise: ExpertNoise, seed: u64) -> Box<dyn Expert> {
-        Box::new(DoorCloseExpert { handle: self.handle, goal_site: self.goal_site, control: Controller::new(noise, seed) })
+        Box::new(DoorCloseExpert { handle: self.handle, goal_site: self.common.goal_site, control: Controller::new(noise, seed) })
     }
 }
 

@@ -49,8 +49,7 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
         handle_geom,
         lever_start: world.site_id("leverStart")?,
         axis_qpos: world.joint_qpos_addr(world.joint_id("LeverAxis")?),
-        goal_site: world.site_id("goal")?,
-        common: super::Common::new(world, vec![link])?,
+        common: super::Common::new(world, vec![link], "goal")?,
     }))
 }
 
@@ -61,7 +60,6 @@ pub struct LeverPull {
     handle_geom: usize,
     lever_start: usize,
     axis_qpos: usize,
-    goal_site: usize,
     common: super::Common,
 }
 
@@ -87,7 +85,7 @@ impl Task for LeverPull {
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
         let lever = init.get("lever")?;
-        self.common.set_goal(world, add(lever, GOAL_OFFSET), self.goal_site);
+        self.common.set_goal(world, add(lever, GOAL_OFFSET));
         super::set_model_body_pos(world, self.lever, lever);
         Ok(())
     }

@@ -208,34 +208,35 @@ impl Controller {
     }
 }
 
-/// Meta-World's `corner` camera, the right way up. Its `xyaxes` put the
-/// image's up along the world's down, so Meta-World's corner images come
-/// out upside down; the same camera turned half a turn about its view axis
-/// (image x and y both negated, nothing mirrored) shows the scene upright.
 /// What every Meta-World task keeps besides its own handles: the episode's
-/// goal (Meta-World's `_target_pos`), the bodies the flow tracks, and the
-/// turned corner camera.
+/// goal (Meta-World's `_target_pos`) and the site that marks it, the bodies
+/// the flow tracks, and the turned corner camera.
 struct Common {
     target: [f64; 3],
+    goal_site: usize,
     objects: Vec<usize>,
     corner: Corner,
 }
 
 impl Common {
-    fn new(world: &World, objects: Vec<usize>) -> Result<Self, SimError> {
-        Ok(Self { target: [0.0; 3], objects, corner: Corner::new(world)? })
+    fn new(world: &World, objects: Vec<usize>, goal_site: &str) -> Result<Self, SimError> {
+        Ok(Self { target: [0.0; 3], goal_site: world.site_id(goal_site)?, objects, corner: Corner::new(world)? })
     }
 
     /// The start of every reset: the turned camera, the episode's goal, and
     /// the site that marks it (as Meta-World does, the site's *local*
     /// position gets the world target).
-    fn set_goal(&mut self, world: &mut World, target: [f64; 3], goal_site: usize) {
+    fn set_goal(&mut self, world: &mut World, target: [f64; 3]) {
         self.corner.apply(world);
         self.target = target;
-        set_model_site_pos(world, goal_site, target);
+        set_model_site_pos(world, self.goal_site, target);
     }
 }
 
+/// Meta-World's `corner` camera, the right way up. Its `xyaxes` put the
+/// image's up along the world's down, so Meta-World's corner images come
+/// out upside down; the same camera turned half a turn about its view axis
+/// (image x and y both negated, nothing mirrored) shows the scene upright.
 struct Corner {
     cam: usize,
     quat: [f64; 4],

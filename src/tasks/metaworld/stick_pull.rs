@@ -18,7 +18,7 @@ use std::path::PathBuf;
 
 use super::{add, dist, dist_xy, hand_pos, limits, scipy_quat, state, tcp, uniform, Controller, MAX_PATH_LENGTH};
 use crate::robots::{Robot, RobotKind, SawyerLimits};
-use crate::sim::{SimError, World};
+use crate::sim::{JointAddr, SimError, World};
 use crate::tasks::{metaworld_asset, Domain, Expert, ExpertNoise, Init, Phase, StateObs, Task, TaskSpec};
 
 pub const SPEC: TaskSpec = TaskSpec {
@@ -53,18 +53,14 @@ fn build(world: &World, _robot: RobotKind) -> Result<Box<dyn Task>, SimError> {
     let kettle = world.body_id("object")?;
     let stick_geoms = super::body_of_geom(world, "objGeom")?;
     let kettle_geoms = super::child_of(world, kettle, "object")?;
-    let slide_x = world.joint_id("obj_slidex")?;
     Ok(Box::new(StickPull {
         stick,
         stick_geoms,
-        stick_qpos: world.joint_qpos_addr(free),
-        stick_qvel: world.joint_dof_addr(free),
-        kettle_qpos: world.joint_qpos_addr(slide_x),
-        kettle_qvel: world.joint_dof_addr(slide_x),
+        stick_joint: world.joint_addr(free),
+        kettle_slide: world.joint_addr(world.joint_id("obj_slidex")?),
         stick_end: world.site_id("stick_end")?,
         insertion: world.site_id("insertion")?,
-        goal_site: world.site_id("goal")?,
-        common: super::Common::new(world, vec![stick_geoms, kettle_geoms])?,
+        common: super::Common::new(world, vec![stick_geoms, kettle_geoms], "goal")?,
     }))
 }
 
@@ -72,13 +68,11 @@ pub struct StickPull {
     stick: usize,
     /// The bodies holding the stick's and the kettle's geoms.
     stick_geoms: usize,
-    stick_qpos: usize,
-    stick_qvel: usize,
-    kettle_qpos: usize,
-    kettle_qvel: usize,
+    /// The stick's free joint and the kettle's x slide (set at the reset).
+    stick_joint: JointAddr,
+    kettle_slide: JointAddr,
     stick_end: usize,
     insertion: usize,
-    goal_site: usize,
     common: super::Common,
 }
 
@@ -108,23 +102,24 @@ impl Task for StickPull {
 
     fn apply_init(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
         init.get("stick")?;
-        self.common.set_goal(world, init.get("goal")?, self.goal_site);
+        self.common.set_goal(world, init.get("goal")?);
         Ok(())
     }
 
     fn after_robot_reset(&mut self, world: &mut World, init: &Init) -> Result<(), SimError> {
         let stick = init.get("stick")?;
         let d = world.data_mut();
-        d.qpos_mut()[self.stick_qpos..self.stick_qpos + 3].copy_from_slice(&stick);
-        d.qvel_mut()[self.stick_qvel..self.stick_qvel + 6].fill(0.0);
-        d.qpos_mut()[self.kettle_qpos..self.kettle_qpos + 2].copy_from_slice(&KETTLE_SLIDE);
+        let (s, k) = (self.stick_joint, self.kettle_slide);
+        d.qpos_mut()[s.qpos..s.qpos + 3].copy_from_slice(&stick);
+        d.qvel_mut()[s.dof..s.dof + 6].fill(0.0);
+        d.qpos_mut()[k.qpos..k.qpos + 2].copy_from_slice(&KETTLE_SLIDE);
         // Meta-World's `_set_obj_xyz` zeroes qvel[16:18]; the kettle's slides
         // are dofs 15 and 16, so the x slide keeps the speed the hand reset
         // gave it (the arm brushes the kettle on its way to the start) and
         // the kettle drifts toward +x early in every episode. Kept as it is.
         let qvel = d.qvel_mut();
-        let end = (self.kettle_qvel + 3).min(qvel.len());
-        qvel[self.kettle_qvel + 1..end].fill(0.0);
+        let end = (k.dof + 3).min(qvel.len());
+        qvel[k.dof + 1..end].fill(0.0);
         world.forward();
         Ok(())
     }
@@ -166,7 +161,7 @@ impl Task for StickPull {
             stick: self.stick,
             stick_end: self.stick_end,
             insertion: self.insertion,
-            goal_site: self.goal_site,
+            goal_site: self.common.goal_site,
             control: Controller::new(noise, seed),
             stage: Stage::Above,
         })
