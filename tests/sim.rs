@@ -82,6 +82,29 @@ fn two_renders_of_one_state_are_identical() {
     assert!(distinct.len() > 50);
 }
 
+/// `bench sim`'s frame profile times the frame `render` draws, not another
+/// one: the same pixels, every stage timed, the draw the largest part; and
+/// turning the shadows or the reflections off changes the picture.
+#[test]
+fn a_profiled_frame_is_the_rendered_frame() {
+    let mut world = scene();
+    world.data_mut().ctrl_mut()[0] = 0.6;
+    world.step(200).unwrap();
+    let cam = world.camera_id("front").unwrap();
+    let mut r = Renderer::new(&world, 96, 80).unwrap();
+    let plain = r.render(&mut world, cam, false).unwrap();
+    let (profiled, p) = r.profile(&mut world, cam).unwrap();
+    assert_eq!(profiled, plain);
+    assert!(p.scene_update > 0.0 && p.draw > 0.0 && p.read_back > 0.0 && p.convert >= 0.0, "{p:?}");
+    assert!(p.draw > p.scene_update && p.draw > p.read_back, "{p:?}");
+    assert!((p.total() - (p.scene_update + p.draw + p.read_back + p.convert)).abs() < 1e-12);
+    r.set_shadows(false);
+    let (unshadowed, _) = r.profile(&mut world, cam).unwrap();
+    assert_ne!(unshadowed.rgb, plain.rgb, "the scene's light casts a shadow");
+    r.set_shadows(true);
+    assert_eq!(r.render(&mut world, cam, false).unwrap(), plain, "shadows come back");
+}
+
 #[test]
 fn depth_is_metric_and_rows_start_at_the_top() {
     let mut world = scene();

@@ -8,6 +8,7 @@ use std::time::Instant;
 use super::emit;
 use crate::env::Env;
 use crate::robots::RobotKind;
+use crate::sim::{FrameProfile, RenderQuality};
 use crate::tasks::ExpertNoise;
 
 #[derive(Serialize)]
@@ -19,13 +20,61 @@ pub struct SimBench {
     pub render_fps_128: f64,
     pub render_fps_480: f64,
     pub render_depth_seg_fps_128: f64,
+    /// Where an RGB frame's time goes, at each size, as configured and with
+    /// the shadow map or the reflections turned off (their differences are
+    /// what those passes cost).
+    pub frame_profile: Vec<FrameProfileRow>,
+}
+
+#[derive(Serialize)]
+pub struct FrameProfileRow {
+    pub size: usize,
+    /// "as configured", "no shadows" or "no reflections".
+    pub setting: &'static str,
+    pub scene_update_ms: f64,
+    pub draw_ms: f64,
+    pub read_back_ms: f64,
+    pub convert_ms: f64,
+    pub total_ms: f64,
+}
+
+/// Mean stage times of `frames` RGB frames of `env` (after one untimed frame).
+fn profile_frames(env: &mut Env, size: usize, quality: RenderQuality, setting: &'static str, frames: usize) -> Result<FrameProfileRow> {
+    let mut r = env.renderer_with(size, quality)?;
+    match setting {
+        "no shadows" => r.set_shadows(false),
+        "no reflections" => r.set_reflections(false),
+        _ => {}
+    }
+    let camera = env.camera_id();
+    r.profile(env.world_mut(), camera)?;
+    let mut sum = FrameProfile::default();
+    for _ in 0..frames {
+        let (_, p) = r.profile(env.world_mut(), camera)?;
+        sum = FrameProfile {
+            scene_update: sum.scene_update + p.scene_update,
+            draw: sum.draw + p.draw,
+            read_back: sum.read_back + p.read_back,
+            convert: sum.convert + p.convert,
+        };
+    }
+    let ms = |s: f64| 1e3 * s / frames as f64;
+    Ok(FrameProfileRow {
+        size,
+        setting,
+        scene_update_ms: ms(sum.scene_update),
+        draw_ms: ms(sum.draw),
+        read_back_ms: ms(sum.read_back),
+        convert_ms: ms(sum.convert),
+        total_ms: ms(sum.total()),
+    })
 }
 
 fn rate(n: usize, start: Instant) -> f64 {
     n as f64 / start.elapsed().as_secs_f64().max(1e-9)
 }
 
-pub fn sim(task: &str, robot: RobotKind, seconds: f64, quality: crate::sim::RenderQuality, json: bool) -> Result<SimBench> {
+pub fn sim(task: &str, robot: RobotKind, seconds: f64, quality: RenderQuality, json: bool) -> Result<SimBench> {
     let mut env = Env::new(task, robot)?;
     env.reset(0)?;
     // Physics alone: the robot holds its pose.
@@ -71,6 +120,12 @@ pub fn sim(task: &str, robot: RobotKind, seconds: f64, quality: crate::sim::Rend
         Ok(rate(n, start))
     };
     let (f128, f480, fseg) = (fps(128, false)?, fps(480, false)?, fps(128, true)?);
+    let mut frame_profile = Vec::new();
+    for size in [128, 480] {
+        for setting in ["as configured", "no shadows", "no reflections"] {
+            frame_profile.push(profile_frames(&mut env, size, quality, setting, 10)?);
+        }
+    }
     let b = SimBench {
         task: task.into(),
         robot: robot.name().into(),
@@ -79,12 +134,21 @@ pub fn sim(task: &str, robot: RobotKind, seconds: f64, quality: crate::sim::Rend
         render_fps_128: f128,
         render_fps_480: f480,
         render_depth_seg_fps_128: fseg,
+        frame_profile,
     };
     emit(&b, json, |b| {
-        format!(
-            "{} on {}: {:.0} physics steps/s, {:.1} env steps/s (expert, no rendering), render {:.1} frames/s at 128 px, {:.1} at 480 px, {:.1} at 128 px with depth + segmentation",
+        let mut text = format!(
+            "{} on {}: {:.0} physics steps/s, {:.1} env steps/s (expert, no rendering), render {:.1} frames/s at 128 px, {:.1} at 480 px, {:.1} at 128 px with depth + segmentation\n",
             b.task, b.robot, b.physics_steps_per_s, b.env_steps_per_s, b.render_fps_128, b.render_fps_480, b.render_depth_seg_fps_128
-        )
+        );
+        text += &format!("an RGB frame, ms (mean of 10):\n{:>5} {:<15} {:>12} {:>8} {:>9} {:>8} {:>8}", "size", "setting", "scene update", "draw", "read-back", "convert", "total");
+        for r in &b.frame_profile {
+            text += &format!(
+                "\n{:>5} {:<15} {:>12.2} {:>8.2} {:>9.2} {:>8.2} {:>8.2}",
+                r.size, r.setting, r.scene_update_ms, r.draw_ms, r.read_back_ms, r.convert_ms, r.total_ms
+            );
+        }
+        text
     })?;
     Ok(b)
 }

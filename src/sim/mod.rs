@@ -12,7 +12,7 @@ mod world;
 pub use appearance::{Appearance, AuthoredLook};
 pub use camera::{Camera, Intrinsics};
 pub use error::SimError;
-pub use render::{Frame, RenderQuality, Renderer, Segmentation};
+pub use render::{Frame, FrameProfile, RenderQuality, Renderer, Segmentation};
 pub use world::{JointAddr, State, World};
 
 pub use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};

@@ -5,6 +5,7 @@
 use mujoco_rs::mujoco_c::*;
 use mujoco_rs::prelude::MjrContext;
 use std::mem::MaybeUninit;
+use std::time::Instant;
 
 use super::gl::GlContext;
 use super::{SimError, World};
@@ -91,6 +92,27 @@ impl RenderQuality {
     }
 }
 
+/// Where one RGB frame's time went, in seconds: each stage is closed by a
+/// GL finish, so the rasteriser's deferred work is counted in the stage that
+/// queued it (a normal frame overlaps nothing, so the sum is its cost).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct FrameProfile {
+    /// `mjv_updateScene`: the geoms, lights and camera from the state.
+    pub scene_update: f64,
+    /// `mjr_render`: the shadow map, the reflections and the main pass.
+    pub draw: f64,
+    /// `mjr_readPixels`: the multisample resolve and the copy to memory.
+    pub read_back: f64,
+    /// Turning OpenGL's bottom-up rows into the top-down image.
+    pub convert: f64,
+}
+
+impl FrameProfile {
+    pub fn total(&self) -> f64 {
+        self.scene_update + self.draw + self.read_back + self.convert
+    }
+}
+
 /// An offscreen renderer for one model at one resolution. Not `Send`:
 /// make one per thread.
 pub struct Renderer {
@@ -168,6 +190,11 @@ impl Renderer {
         self.scene.flags[mjtRndFlag::mjRND_SHADOW as usize] = on as u8;
     }
 
+    /// Turns reflective materials' reflections on or off.
+    pub fn set_reflections(&mut self, on: bool) {
+        self.reflections = on;
+    }
+
     /// Shows or hides geom group `group` (0..5) in every later render.
     pub fn set_geom_group(&mut self, group: usize, visible: bool) {
         self.option.geomgroup[group] = visible as u8;
@@ -186,9 +213,7 @@ impl Renderer {
             mjv_updateScene(m, d, &*self.option, &*self.perturb, &mut cam,
                 mjtCatBit::mjCAT_ALL as i32, &mut *self.scene);
         }
-        if !self.reflections {
-            self.scene.flags[mjtRndFlag::mjRND_REFLECTION as usize] = 0;
-        }
+        self.scene.flags[mjtRndFlag::mjRND_REFLECTION as usize] = self.reflections as u8;
         Ok(())
     }
 
@@ -227,6 +252,35 @@ impl Renderer {
             }
         }
         Ok(Frame { width: w, height: h, rgb, depth })
+    }
+
+    /// Renders one RGB frame as [`Renderer::render`] does, timing its
+    /// stages (for `genflow bench sim`; the finishes make it a little slower
+    /// than a plain frame).
+    pub fn profile(&mut self, world: &mut World, camera: usize) -> Result<(Frame, FrameProfile), SimError> {
+        let lap = |t: &mut Instant| {
+            // SAFETY: the renderer's context is current (made so by `update`).
+            unsafe { mjr_finish() };
+            let s = t.elapsed().as_secs_f64();
+            *t = Instant::now();
+            s
+        };
+        let mut t = Instant::now();
+        self.update(world, camera)?;
+        let scene_update = lap(&mut t);
+        let (w, h) = (self.width, self.height);
+        let mut rgb = vec![0u8; w * h * 3];
+        let vp = self.viewport();
+        let con = self.context.ffi() as *const mjrContext;
+        // SAFETY: as in `draw`: the buffer holds width*height pixels; the context is current.
+        unsafe { mjr_render(vp, &mut *self.scene, con) };
+        let draw = lap(&mut t);
+        // SAFETY: as above.
+        unsafe { mjr_readPixels(rgb.as_mut_ptr(), std::ptr::null_mut(), vp, con) };
+        let read_back = lap(&mut t);
+        flip_rows(&mut rgb, w * 3);
+        let convert = t.elapsed().as_secs_f64();
+        Ok((Frame { width: w, height: h, rgb, depth: None }, FrameProfile { scene_update, draw, read_back, convert }))
     }
 
     /// Renders which geom, body and flex each pixel shows.
