@@ -2,6 +2,7 @@
 //! shaped by generated object-centric flow, from MuJoCo data collection to
 //! policy evaluation.
 
+pub mod bench;
 pub mod collect;
 pub mod commands;
 pub mod config;

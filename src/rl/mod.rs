@@ -7,6 +7,7 @@ mod agent;
 mod config;
 mod curriculum;
 mod dense_learner;
+mod eval;
 mod flow_env;
 mod loop_times;
 mod networks;
@@ -23,6 +24,7 @@ mod train;
 
 pub use agent::{random_shift, Agent, AgentConfig, LearnerKind, UpdateMetrics};
 pub use curriculum::DemoCurriculum;
+pub use eval::{evaluate_run, EvalRequest, EvalRun};
 pub use config::{ActionSpace, KEYPOINT_CHOICES, FlowClock, FlowSource, NoiseConfig, ObsKind, ObsNormKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
 pub use flow_env::{EpisodeFlow, FlowEnv, StepOut};
 pub use loop_times::LoopTimes;

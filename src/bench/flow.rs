@@ -1,0 +1,91 @@
+//! `genflow bench flow`: the flow model's training steps/s and generation time.
+
+use anyhow::Result;
+use serde::Serialize;
+use std::time::Instant;
+
+use super::rate;
+
+#[derive(Serialize)]
+pub struct FlowBenchRow {
+    pub config: &'static str,
+    pub stage: &'static str,
+    pub batch: usize,
+    pub steps_per_s: f64,
+}
+
+#[derive(Serialize)]
+pub struct FlowBench {
+    pub training: Vec<FlowBenchRow>,
+    /// Seconds per generated flow (DDIM with the config's steps and guidance), per config.
+    pub generate_seconds: Vec<(&'static str, f64)>,
+}
+
+/// Training steps/s of each stage and seconds per
+/// generated flow, at the given config's sizes (the quickstart's unless
+/// `--config`/`--set` say otherwise) and, with `paper`, the paper's, on
+/// synthetic batches of the right shapes.
+pub fn run(cfg: &crate::config::Config, label: &'static str, steps: usize, paper: bool) -> Result<FlowBench> {
+    use burn::module::Module;
+    use burn::optim::{AdamWConfig, GradientsParams};
+    use burn::tensor::{Distribution, Tensor};
+    let mut configs = vec![(label, cfg.clone())];
+    if paper {
+        configs.push(("paper", crate::config::Config::paper()));
+    }
+    let dev = crate::nn::device(crate::nn::ComputeDevice::Flex, 0)?;
+    let ad = dev.clone().autodiff();
+    let mut out = FlowBench { training: vec![], generate_seconds: vec![] };
+    for (name, cfg) in configs {
+        let (m, c) = (&cfg.flow.model, &cfg.collect);
+        let (t, h, w, size) = (c.t, c.grid_h, c.grid_w, c.size);
+        let levels = m.autoencoder.levels;
+        let (lh, lw, z) = (h >> levels, w >> levels, m.autoencoder.latent_channels);
+        let cond = crate::diffusion::Condition {
+            text: "Put the red mug onto the green plate.".into(),
+            image: vec![128; size * size * 3],
+            size,
+            keypoints: (0..h * w).map(|i| [(i % w) as f32, (i / w) as f32]).collect(),
+        };
+        // Autoencoder.
+        let mut ae = m.init_autoencoder(&ad);
+        let mut opt = AdamWConfig::new().init();
+        let b = cfg.flow.vae.batch;
+        let x = Tensor::<4>::random([b, 3, h, w], Distribution::Uniform(-1.0, 1.0), &ad);
+        let start = Instant::now();
+        for _ in 0..steps {
+            let (loss, _) = ae.loss(x.clone(), &m.autoencoder);
+            let g = GradientsParams::from_grads(loss.backward(), &ae);
+            ae = opt.step(1e-4, ae, g);
+        }
+        out.training.push(FlowBenchRow { config: name, stage: "vae", batch: b, steps_per_s: rate(steps, start) });
+        // Denoiser: single frames (spatial), sequences with the spatial base
+        // frozen (motion), and sequences with everything trained (joint).
+        let stages = [("spatial", 1, false, cfg.flow.spatial.batch), ("motion", t, true, cfg.flow.motion.batch), ("joint", t, true, cfg.flow.joint.batch)];
+        for (stage, frames, motion, b) in stages {
+            let mut den = m.init_denoiser(size, &ad);
+            if stage == "motion" {
+                den.unet = den.unet.freeze_spatial();
+                den.conditioning = den.conditioning.no_grad();
+            }
+            let mut opt = AdamWConfig::new().init();
+            let conds: Vec<&crate::diffusion::Condition> = (0..b).map(|_| &cond).collect();
+            let start = Instant::now();
+            for _ in 0..steps {
+                let x = Tensor::<5>::random([b, frames, z, lh, lw], Distribution::Normal(0.0, 1.0), &ad);
+                let ctx = den.context(&conds, w, &ad);
+                let ts: Vec<usize> = (0..b).map(|i| 100 + i).collect();
+                let loss = (den.unet.forward(x.clone(), &ts, ctx, motion) - x).powi_scalar(2).mean();
+                let g = GradientsParams::from_grads(loss.backward(), &den);
+                den = opt.step(1e-4, den, g);
+            }
+            out.training.push(FlowBenchRow { config: name, stage, batch: b, steps_per_s: rate(steps, start) });
+        }
+        let (ae, den) = (m.init_autoencoder(&dev), m.init_denoiser(size, &dev));
+        let start = Instant::now();
+        let space = crate::diffusion::LatentSpace { scale: 1.0, mean: None };
+        den.generate(&ae, &cond, [t, h, w], &space, &crate::diffusion::Sampling::of(m), 0, &dev);
+        out.generate_seconds.push((name, start.elapsed().as_secs_f64()));
+    }
+    Ok(out)
+}
