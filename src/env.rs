@@ -10,6 +10,31 @@ use crate::robots::{Robot, RobotKind, Sawyer, Sphere, Ur5};
 use crate::sim::{Camera, Frame, Renderer, Segmentation, World};
 use crate::tasks::{self, Expert, ExpertNoise, Init, Phase, Task, TaskSpec};
 
+mod check;
+pub use check::{check, ActingPolicy, CheckSummary};
+
+/// Which action dimensions the policy drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActionSpace {
+    /// Every dimension of the robot's action (UR5: 6-D end-effector displacement + gripper).
+    Full,
+    /// Translation and gripper only; rotations held at zero (4-D, like Meta-World's).
+    Position,
+}
+
+impl ActionSpace {
+    /// Whether dimension `i` of a robot action of `dim` numbers is driven
+    /// by a policy in this space (every robot's action starts with xyz and
+    /// ends with the gripper).
+    pub fn drives(self, i: usize, dim: usize) -> bool {
+        match self {
+            ActionSpace::Full => true,
+            ActionSpace::Position => i < 3 || i + 1 == dim,
+        }
+    }
+}
+
 /// What one step reports.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepInfo {

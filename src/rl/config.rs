@@ -71,29 +71,9 @@ impl ObsKind {
 }
 
 /// The keypoint counts the policy may track (the paper's keypoint ablation).
+pub use crate::env::ActionSpace;
+
 pub const KEYPOINT_CHOICES: [usize; 3] = [32, 64, 128];
-
-/// Which action dimensions the policy drives.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum ActionSpace {
-    /// Every dimension of the robot's action (UR5: 6-D end-effector displacement + gripper).
-    Full,
-    /// Translation and gripper only; rotations held at zero (4-D, like Meta-World's).
-    Position,
-}
-
-impl ActionSpace {
-    /// Whether dimension `i` of a robot action of `dim` numbers is driven
-    /// by a policy in this space (every robot's action starts with xyz and
-    /// ends with the gripper).
-    pub fn drives(self, i: usize, dim: usize) -> bool {
-        match self {
-            ActionSpace::Full => true,
-            ActionSpace::Position => i < 3 || i + 1 == dim,
-        }
-    }
-}
 
 /// How episode steps map onto the generated flow's frames.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
