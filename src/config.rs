@@ -3,7 +3,6 @@
 //! quickstart config is embedded, so commands run without any file.
 
 use anyhow::{anyhow, Context, Result};
-use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -205,10 +204,7 @@ struct DerivedConfig {
     set: std::collections::BTreeMap<String, serde_json::Value>,
 }
 
-/// Parses YAML into `T`; errors carry the file name and the key path.
-pub fn parse_yaml<T: DeserializeOwned>(text: &str, file: &str) -> Result<T> {
-    serde_saphyr::from_str::<T>(text).map_err(|e| anyhow!("{file}: {}", e.to_string().trim_start_matches("error: ")))
-}
+pub use crate::io::parse_yaml;
 
 /// The `pipeline` section: what `genflow pipeline` runs after collect.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -11,7 +11,11 @@ use crate::sim::{Camera, Frame, Renderer, Segmentation, World};
 use crate::tasks::{self, Expert, ExpertNoise, Init, Phase, Task, TaskSpec};
 
 mod check;
+mod expert_video;
+mod rollout;
 pub use check::{check, ActingPolicy, CheckSummary};
+pub use expert_video::{expert_video, ExpertVideo};
+pub use rollout::{rollout, RolloutSummary, Start};
 
 /// Which action dimensions the policy drives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]

@@ -9,6 +9,7 @@ mod npz;
 mod plot;
 mod report;
 mod run_dir;
+mod yaml;
 
 pub use atomic::{write_atomic, write_png, AtomicFile};
 pub use commit::{recover, Commit};
@@ -19,3 +20,4 @@ pub use plot::{grid_plot, line_plot, Plot, Series};
 pub use report::{progress_bar, Console, Report, Silent};
 pub use run_dir::{read_run_config, read_run_state, write_state, RunDir, SavedRun, CONFIG_FILE, STATE_FILE};
 pub use npz::{read_npy_f64, write_npy_f64, Npz, NpzReader};
+pub use yaml::parse_yaml;
