@@ -1,17 +1,13 @@
 //! `train-tracker`, `track`, `eval tracker` and `bench tracker`.
 
 use anyhow::Result;
-use image::RgbImage;
 use serde::Serialize;
 use std::path::Path;
-use std::time::Instant;
 
 use super::emit;
 use crate::nn::ComputeDevice;
-use crate::tracker::eval::with_stride;
-use crate::tracker::video::{read_queries, read_video, write_tracks_gif};
 use crate::tracker::metrics::TapVidMetrics;
-use crate::tracker::{track_offline, track_online, Query, TrackPoint, TrackerConfig, TrackerRun};
+use crate::tracker::{TrackerConfig, TrackerRun};
 
 #[derive(Serialize)]
 struct TrainSummary {
@@ -89,63 +85,10 @@ fn per_task(tasks: &[crate::tracker::eval::TaskEval]) -> String {
     out
 }
 
-#[derive(Serialize)]
-struct TrackSummary {
-    out: String,
-    frames: usize,
-    points: usize,
-    online: bool,
-    frames_per_s: f64,
-}
-
-/// Tracks queries through any video; writes a CSV (point, frame, x, y,
-/// visible), or a GIF with the tracks drawn when `out` ends in .gif.
-/// Frames are scaled so that their longer side is the tracker's training
-/// size, and positions scaled back.
+/// `genflow track`.
+#[allow(clippy::too_many_arguments)]
 pub fn track(checkpoint: &Path, video: &Path, queries: &Path, out: &Path, online: bool, stride: Option<usize>, device: ComputeDevice, json: bool) -> Result<()> {
-    let run = TrackerRun::open(checkpoint)?;
-    let dev = crate::nn::device(device, 0)?;
-    let net = run.load(&dev)?;
-    let (frames, w, h) = read_video(video)?;
-    let qs = read_queries(queries, frames.len(), w, h)?;
-    let scale = run.state.size as f32 / w.max(h) as f32;
-    let (sw, sh) = (((w as f32 * scale).round() as usize).max(8), ((h as f32 * scale).round() as usize).max(8));
-    let scaled: Vec<Vec<u8>> = if (sw, sh) == (w, h) {
-        frames.clone()
-    } else {
-        frames
-            .iter()
-            .map(|f| {
-                let img = RgbImage::from_raw(w as u32, h as u32, f.clone()).expect("a frame of its own size");
-                image::imageops::resize(&img, sw as u32, sh as u32, image::imageops::FilterType::Triangle).into_raw()
-            })
-            .collect()
-    };
-    let (kx, ky) = (sw as f32 / w as f32, sh as f32 / h as f32);
-    let sq: Vec<Query> = qs.iter().map(|q| Query { frame: q.frame, xy: [q.xy[0] * kx, q.xy[1] * ky] }).collect();
-    let m = &with_stride(&run, stride)?;
-    let t0 = Instant::now();
-    let refs: Vec<&[u8]> = scaled.iter().map(|f| f.as_slice()).collect();
-    let tracks = if online {
-        track_online(&net, m.window, m.stride, &refs, sh, sw, sq, &dev)
-    } else {
-        track_offline(&net, m.window, m.stride, &refs, sh, sw, sq, &dev)
-    };
-    let seconds = t0.elapsed().as_secs_f64();
-    let tracks: Vec<Vec<TrackPoint>> = tracks.into_iter().map(|f| f.into_iter().map(|p| TrackPoint { u: p.u / kx, v: p.v / ky, ..p }).collect()).collect();
-    if out.extension().is_some_and(|x| x.eq_ignore_ascii_case("gif")) {
-        write_tracks_gif(out, &frames, w, h, &tracks, &qs)?;
-    } else {
-        let mut text = String::from("point,frame,x,y,visible\n");
-        for i in 0..qs.len() {
-            for (t, f) in tracks.iter().enumerate() {
-                let p = f[i];
-                text.push_str(&format!("{i},{t},{:.3},{:.3},{}\n", p.u, p.v, p.visible as u8));
-            }
-        }
-        crate::io::write_atomic(out, text.as_bytes())?;
-    }
-    let s = TrackSummary { out: out.display().to_string(), frames: frames.len(), points: qs.len(), online, frames_per_s: frames.len() as f64 / seconds.max(1e-9) };
+    let s = crate::tracker::video::track_video(checkpoint, video, queries, out, online, stride, device)?;
     emit(&s, json, |s| format!("tracked {} points through {} frames ({}, {:.1} frames/s) into {}", s.points, s.frames, if s.online { "online" } else { "offline" }, s.frames_per_s, s.out))
 }
 

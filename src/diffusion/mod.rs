@@ -5,6 +5,7 @@
 mod autoencoder;
 mod conditioning;
 mod eval;
+mod export;
 mod generator;
 mod model;
 mod motion;
@@ -16,6 +17,7 @@ mod unet;
 pub use autoencoder::{Autoencoder, AutoencoderConfig, AutoencoderOutput, Reconstruction, Upsample};
 pub use conditioning::{tokenize, Conditioning, ConditioningConfig};
 pub use eval::{evaluate, EvalFlow, EvalOptions, EvalRow, AUTOENCODER, MEAN_FLOW, MODEL, ORACLE, ZERO_MOTION};
+pub use export::{generate_to, Generated, Source};
 pub use generator::{FlowGenerator, GeneratedFlow};
 pub use model::{denormalise_flow, fill_static, image_tensor, normalise_flow, normalise_points, training_frames, Condition, ConditionPart, Denoiser, FlowModelConfig, LatentSpace, Sampling};
 pub use motion::{MotionModule, MotionModuleConfig};

@@ -1,11 +1,16 @@
-//! What `genflow track` reads and writes: a video (PNG frames or a GIF),
-//! query points (a `frame,x,y` CSV) and a GIF with the tracks drawn.
+//! `genflow track` on any video: what it reads (a folder of PNG frames or a
+//! GIF, query points as a `frame,x,y` CSV), the tracking at the tracker's
+//! training size, and what it writes (a CSV of tracks or a GIF with them drawn).
 
 use anyhow::{bail, Context, Result};
 use image::{Rgb, RgbImage};
+use serde::Serialize;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
-use super::{Query, TrackPoint};
+use super::eval::with_stride;
+use super::{track_offline, track_online, Query, TrackPoint, TrackerRun};
+use crate::nn::ComputeDevice;
 
 /// A video as RGB frames of one size: a folder of PNG frames (sorted by
 /// name) or an animated GIF.
@@ -96,3 +101,63 @@ pub fn write_tracks_gif(out: &Path, frames: &[Vec<u8>], w: usize, h: usize, trac
     crate::io::write_gif(out, &out_frames, w, h, 10.0)
 }
 
+
+/// What `track` did.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrackSummary {
+    pub out: String,
+    pub frames: usize,
+    pub points: usize,
+    pub online: bool,
+    pub frames_per_s: f64,
+}
+
+/// Tracks queries through any video; writes a CSV (point, frame, x, y,
+/// visible), or a GIF with the tracks drawn when `out` ends in .gif.
+/// Frames are scaled so that their longer side is the tracker's training
+/// size, and positions scaled back.
+pub fn track_video(checkpoint: &Path, video: &Path, queries: &Path, out: &Path, online: bool, stride: Option<usize>, device: ComputeDevice) -> Result<TrackSummary> {
+    let run = TrackerRun::open(checkpoint)?;
+    let dev = crate::nn::device(device, 0)?;
+    let net = run.load(&dev)?;
+    let (frames, w, h) = read_video(video)?;
+    let qs = read_queries(queries, frames.len(), w, h)?;
+    let scale = run.state.size as f32 / w.max(h) as f32;
+    let (sw, sh) = (((w as f32 * scale).round() as usize).max(8), ((h as f32 * scale).round() as usize).max(8));
+    let scaled: Vec<Vec<u8>> = if (sw, sh) == (w, h) {
+        frames.clone()
+    } else {
+        frames
+            .iter()
+            .map(|f| {
+                let img = RgbImage::from_raw(w as u32, h as u32, f.clone()).expect("a frame of its own size");
+                image::imageops::resize(&img, sw as u32, sh as u32, image::imageops::FilterType::Triangle).into_raw()
+            })
+            .collect()
+    };
+    let (kx, ky) = (sw as f32 / w as f32, sh as f32 / h as f32);
+    let sq: Vec<Query> = qs.iter().map(|q| Query { frame: q.frame, xy: [q.xy[0] * kx, q.xy[1] * ky] }).collect();
+    let m = &with_stride(&run, stride)?;
+    let t0 = Instant::now();
+    let refs: Vec<&[u8]> = scaled.iter().map(|f| f.as_slice()).collect();
+    let tracks = if online {
+        track_online(&net, m.window, m.stride, &refs, sh, sw, sq, &dev)
+    } else {
+        track_offline(&net, m.window, m.stride, &refs, sh, sw, sq, &dev)
+    };
+    let seconds = t0.elapsed().as_secs_f64();
+    let tracks: Vec<Vec<TrackPoint>> = tracks.into_iter().map(|f| f.into_iter().map(|p| TrackPoint { u: p.u / kx, v: p.v / ky, ..p }).collect()).collect();
+    if out.extension().is_some_and(|x| x.eq_ignore_ascii_case("gif")) {
+        write_tracks_gif(out, &frames, w, h, &tracks, &qs)?;
+    } else {
+        let mut text = String::from("point,frame,x,y,visible\n");
+        for i in 0..qs.len() {
+            for (t, f) in tracks.iter().enumerate() {
+                let p = f[i];
+                text.push_str(&format!("{i},{t},{:.3},{:.3},{}\n", p.u, p.v, p.visible as u8));
+            }
+        }
+        crate::io::write_atomic(out, text.as_bytes())?;
+    }
+    Ok(TrackSummary { out: out.display().to_string(), frames: frames.len(), points: qs.len(), online, frames_per_s: frames.len() as f64 / seconds.max(1e-9) })
+}
