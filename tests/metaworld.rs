@@ -4,6 +4,9 @@
 //! Meta-World's own (fixtures written by scripts/metaworld_reference.py
 //! from metaworld 3.1.1 under MuJoCo 3.17).
 
+// -1.5708 is Meta-World's own door angle (not -pi/2), matched digit for digit.
+#![allow(clippy::approx_constant)]
+
 use genflow::env::Env;
 use genflow::robots::RobotKind;
 use genflow::sim::World;

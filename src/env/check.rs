@@ -53,6 +53,7 @@ pub struct CheckSummary {
 /// `action_noise` adds Gaussian noise of that std (in units of each
 /// dimension's half range) to every action before it is applied, as a
 /// measure of how much exploration noise the task forgives.
+#[allow(clippy::too_many_arguments)]
 pub fn check(task: &str, robot: RobotKind, episodes: usize, seed: u64, policy: ActingPolicy, noise: ExpertNoise, action_noise: f64, noise_dims: ActionSpace, report: &dyn Report) -> Result<CheckSummary> {
     if episodes == 0 {
         bail!("--episodes: expected at least 1 episode, got 0");

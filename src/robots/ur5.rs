@@ -11,7 +11,10 @@ use crate::sim::{SimError, World};
 pub const JOINTS: [&str; 6] =
     ["ur5_shoulder_pan", "ur5_shoulder_lift", "ur5_elbow", "ur5_wrist_1", "ur5_wrist_2", "ur5_wrist_3"];
 /// Home configuration (the joints' `ref`, so also qpos0): tool centre point
-/// at (0.45, 0, 0.25), pointing straight down, elbow up.
+/// at (0.45, 0, 0.25), pointing straight down, elbow up. Kept to the
+/// digit (one value is -pi/2 to seven places): a change moves the home pose
+/// and so every collected episode.
+#[allow(clippy::approx_constant)]
 pub const HOME: [f64; 6] = [1.3257971, -1.6725413, 1.8640504, -1.7623054, -1.5707963, -1.8157955];
 /// Largest tool displacement per control period (action 1.0), metres.
 pub const MAX_TRANSLATION: f64 = 0.03;

@@ -26,7 +26,9 @@ pub const SPEC: TaskSpec = TaskSpec {
 pub const DOOR_LOW: [f64; 3] = [0.0, 0.85, 0.15];
 pub const DOOR_HIGH: [f64; 3] = [0.1, 0.95, 0.15];
 pub const GOAL_OFFSET: [f64; 3] = [0.2, -0.2, 0.0];
-/// The hinge angle the door starts at (open).
+/// The hinge angle the door starts at (open): Meta-World's literal, not
+/// -pi/2, so that its states are matched to the last digit.
+#[allow(clippy::approx_constant)]
 pub const OPEN_ANGLE: f64 = -1.5708;
 pub const SUCCESS_DIST: f64 = 0.08;
 
