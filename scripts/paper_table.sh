@@ -45,7 +45,9 @@ fi
 export LD_LIBRARY_PATH="$root/.deps/mujoco/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 mkdir -p "$out"
 
-# One line per job; xargs runs JOBS of them at a time, each logging to its own file.
+# One line per job; xargs runs JOBS of them at a time, each logging to its own
+# file. Logs are appended to, so a resumed job keeps what its first start printed
+# (collect's and train-flow's times are only in the first start's lines).
 run_jobs() {
     xargs -P "$jobs" -I{} bash -c '{}'
 }
@@ -56,12 +58,12 @@ run_jobs() {
 for t in $tasks; do
     for s in $seeds; do
         dir="$out/$t"; [ "$s" = 0 ] || dir="$out/$t-s$s"
-        job="'$bin' pipeline --config configs/tasks/$t.yaml --set seed=$s --out '$dir' > '$dir.log' 2>&1 && ( true"
+        job="'$bin' pipeline --config configs/tasks/$t.yaml --set seed=$s --out '$dir' >> '$dir.log' 2>&1 && ( true"
         # The sweep's first row is the run's own setting, on the same starts as the pipeline's eval.
-        case " $sweep_tasks " in *" $t "*) job="$job; '$bin' eval --checkpoint '$dir/rl' --sweep noise --episodes $episodes > '$dir-noise.log' 2>&1" ;; esac
+        case " $sweep_tasks " in *" $t "*) job="$job; '$bin' eval --checkpoint '$dir/rl' --sweep noise --episodes $episodes >> '$dir-noise.log' 2>&1" ;; esac
         for b in $baselines; do
             bdir="$out/$t-$b"; [ "$s" = 0 ] || bdir="$out/$t-$b-s$s"
-            job="$job; '$bin' train-rl --config configs/tasks/$t.yaml --reward $b --seed $s --flow-checkpoint '$dir/flow-model' --out '$bdir' > '$bdir.log' 2>&1 && '$bin' eval --checkpoint '$bdir' --episodes $episodes >> '$bdir.log' 2>&1"
+            job="$job; '$bin' train-rl --config configs/tasks/$t.yaml --reward $b --seed $s --flow-checkpoint '$dir/flow-model' --out '$bdir' >> '$bdir.log' 2>&1 && '$bin' eval --checkpoint '$bdir' --episodes $episodes >> '$bdir.log' 2>&1"
         done
         echo "$job )"
     done
