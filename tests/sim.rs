@@ -65,13 +65,20 @@ fn segmentation_ids_are_real_geoms_and_bodies() {
     assert!(seg.body.contains(&table), "the table is in view");
 }
 
-#[test]
-fn two_renders_of_one_state_are_identical() {
+/// The scene after its first actuator has moved for 200 steps, its front
+/// camera, and a 96 x 80 renderer.
+fn moved_scene_96x80() -> (World, usize, Renderer) {
     let mut world = scene();
     world.data_mut().ctrl_mut()[0] = 0.6;
     world.step(200).unwrap();
     let cam = world.camera_id("front").unwrap();
-    let mut r = Renderer::new(&world, 96, 80).unwrap();
+    let r = Renderer::new(&world, 96, 80).unwrap();
+    (world, cam, r)
+}
+
+#[test]
+fn two_renders_of_one_state_are_identical() {
+    let (mut world, cam, mut r) = moved_scene_96x80();
     let a = r.render(&mut world, cam, true).unwrap();
     let b = r.render(&mut world, cam, true).unwrap();
     assert_eq!(a, b);
@@ -84,14 +91,10 @@ fn two_renders_of_one_state_are_identical() {
 
 /// `bench sim`'s frame profile times the frame `render` draws, not another
 /// one: the same pixels, every stage timed, the draw the largest part; and
-/// turning the shadows or the reflections off changes the picture.
+/// the shadows turned off change the picture and come back when turned on.
 #[test]
 fn a_profiled_frame_is_the_rendered_frame() {
-    let mut world = scene();
-    world.data_mut().ctrl_mut()[0] = 0.6;
-    world.step(200).unwrap();
-    let cam = world.camera_id("front").unwrap();
-    let mut r = Renderer::new(&world, 96, 80).unwrap();
+    let (mut world, cam, mut r) = moved_scene_96x80();
     let plain = r.render(&mut world, cam, false).unwrap();
     let (profiled, p) = r.profile(&mut world, cam).unwrap();
     assert_eq!(profiled, plain);
