@@ -24,6 +24,10 @@ pub struct BenchRow {
 pub fn run(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDevice, on_row: &mut dyn FnMut(&BenchRow)) -> Result<Vec<BenchRow>> {
     let dev = crate::nn::device(kind, 0)?;
     let mut rows = Vec::new();
+    let mut record = |row: BenchRow| {
+        on_row(&row);
+        rows.push(row);
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     for (name, c) in [("quickstart", cfg), ("paper", paper)] {
         // The CPU's dense learner and burn's graph on the same shapes (pixels: burn only).
@@ -54,8 +58,7 @@ pub fn run(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDevice, 
                 (false, rl::LearnerKind::Dense) => "vector obs, dense",
                 (false, rl::LearnerKind::Burn) => "vector obs, burn graph",
             };
-            rows.push(BenchRow { what: format!("{name} update ({what}, hidden {}, batch {})", c.hidden_dim, c.batch), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "updates/s" });
-            on_row(rows.last().expect("just pushed"));
+            record(BenchRow { what: format!("{name} update ({what}, hidden {}, batch {})", c.hidden_dim, c.batch), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "updates/s" });
         }
     }
     // Environment steps with tracking and the reward (flow made once; the reset cost is separate).
@@ -63,8 +66,7 @@ pub fn run(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDevice, 
         let mut env = rl::make_env(cfg, kind, 0)?;
         let t0 = Instant::now();
         env.reset(0, 0)?;
-        rows.push(BenchRow { what: "reset with flow generation".into(), per_s: 1.0 / t0.elapsed().as_secs_f64(), unit: "resets/s" });
-        on_row(rows.last().expect("just pushed"));
+        record(BenchRow { what: "reset with flow generation".into(), per_s: 1.0 / t0.elapsed().as_secs_f64(), unit: "resets/s" });
         let t0 = Instant::now();
         let mut steps = 0;
         let a = vec![0.1f32; env.action_dim()];
@@ -75,8 +77,7 @@ pub fn run(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDevice, 
                 env.reset(0, 0)?;
             }
         }
-        rows.push(BenchRow { what: format!("env steps with tracking and reward ({} on {})", cfg.task, cfg.robot), per_s: steps as f64 / t0.elapsed().as_secs_f64(), unit: "env steps/s" });
-        on_row(rows.last().expect("just pushed"));
+        record(BenchRow { what: format!("env steps with tracking and reward ({} on {})", cfg.task, cfg.robot), per_s: steps as f64 / t0.elapsed().as_secs_f64(), unit: "env steps/s" });
         // The parts of an agent step, each alone: the robot's IK and the
         // physics without the flow env around them, acting, and sampling.
         let mut bare = crate::env::Env::new(&cfg.task, cfg.robot)?;
@@ -90,8 +91,7 @@ pub fn run(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDevice, 
                 bare.reset(0)?;
             }
         }
-        rows.push(BenchRow { what: format!("  of which the robot, its IK and the physics ({} on {})", cfg.task, cfg.robot), per_s: steps as f64 / t0.elapsed().as_secs_f64(), unit: "env steps/s" });
-        on_row(rows.last().expect("just pushed"));
+        record(BenchRow { what: format!("  of which the robot, its IK and the physics ({} on {})", cfg.task, cfg.robot), per_s: steps as f64 / t0.elapsed().as_secs_f64(), unit: "env steps/s" });
         let agent = Agent::new(rl::agent_config(cfg, &env, 0, kind), &dev);
         let obs = env.reset(0, 0)?;
         let (t0, mut n) = (Instant::now(), 0usize);
@@ -99,8 +99,7 @@ pub fn run(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDevice, 
             std::hint::black_box(agent.act(&obs, 0.2, &mut rng));
             n += 1;
         }
-        rows.push(BenchRow { what: "act: one observation through the actor".into(), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "actions/s" });
-        on_row(rows.last().expect("just pushed"));
+        record(BenchRow { what: "act: one observation through the actor".into(), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "actions/s" });
         let (obs_dim, px) = env.obs_spec();
         let mut replay = rl::Replay::new(obs_dim, px.is_some(), env.action_dim(), 100_000);
         for _ in 0..20 {
@@ -115,8 +114,7 @@ pub fn run(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDevice, 
             std::hint::black_box(replay.sample(cfg.batch, cfg.nstep, cfg.discount, &mut rng));
             n += 1;
         }
-        rows.push(BenchRow { what: format!("replay sample (batch {}, {}-step)", cfg.batch, cfg.nstep), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "batches/s" });
-        on_row(rows.last().expect("just pushed"));
+        record(BenchRow { what: format!("replay sample (batch {}, {}-step)", cfg.batch, cfg.nstep), per_s: n as f64 / t0.elapsed().as_secs_f64(), unit: "batches/s" });
         // Whole agent steps as train-rl takes them: act, then the environment
         // step and one update, in turn or side by side (`rl.overlap`).
         let mut loops = vec![(rl::LearnerKind::for_device(kind), false), (rl::LearnerKind::for_device(kind), true)];
@@ -155,13 +153,11 @@ pub fn run(cfg: &RlConfig, paper: &RlConfig, seconds: f64, kind: ComputeDevice, 
             let total = t0.elapsed().as_secs_f64();
             let how = if overlap { "side by side" } else { "in turn" };
             let by = if learner == rl::LearnerKind::Burn { "burn graph" } else { "dense" };
-            rows.push(BenchRow { what: format!("agent steps: act, env step and update {how} ({by}, hidden {})", cfg.hidden_dim), per_s: frames as f64 / total, unit: "frames/s" });
-            on_row(rows.last().expect("just pushed"));
+            record(BenchRow { what: format!("agent steps: act, env step and update {how} ({by}, hidden {})", cfg.hidden_dim), per_s: frames as f64 / total, unit: "frames/s" });
             if !overlap {
                 let per_step = |s: f64| 1e3 * s / agent_steps as f64;
                 for (part, secs) in [("the env step", in_env), ("the update", in_update), ("acting, sampling and resets", total - in_env - in_update)] {
-                    rows.push(BenchRow { what: format!("  of which {part}"), per_s: per_step(secs), unit: "ms per agent step" });
-                    on_row(rows.last().expect("just pushed"));
+                    record(BenchRow { what: format!("  of which {part}"), per_s: per_step(secs), unit: "ms per agent step" });
                 }
             }
         }

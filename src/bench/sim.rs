@@ -29,8 +29,7 @@ pub struct SimBench {
 #[derive(Serialize)]
 pub struct FrameProfileRow {
     pub size: usize,
-    /// "as configured", "no shadows" or "no reflections".
-    pub setting: &'static str,
+    pub setting: FrameSetting,
     pub scene_update_ms: f64,
     pub draw_ms: f64,
     pub read_back_ms: f64,
@@ -38,25 +37,49 @@ pub struct FrameProfileRow {
     pub total_ms: f64,
 }
 
+/// How a profiled frame is drawn: as configured, or with one pass left out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameSetting {
+    AsConfigured,
+    NoShadows,
+    NoReflections,
+}
+
+impl FrameSetting {
+    pub const ALL: [Self; 3] = [Self::AsConfigured, Self::NoShadows, Self::NoReflections];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::AsConfigured => "as configured",
+            Self::NoShadows => "no shadows",
+            Self::NoReflections => "no reflections",
+        }
+    }
+}
+
+/// Written as its name ("as configured", ...), as the text table shows it.
+impl Serialize for FrameSetting {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+/// RGB frames averaged per row of the profile.
+pub const PROFILE_FRAMES: usize = 10;
+
 /// Mean stage times of `frames` RGB frames of `env` (after one untimed frame).
-fn profile_frames(env: &mut Env, size: usize, quality: RenderQuality, setting: &'static str, frames: usize) -> Result<FrameProfileRow> {
+fn profile_frames(env: &mut Env, size: usize, quality: RenderQuality, setting: FrameSetting, frames: usize) -> Result<FrameProfileRow> {
     let mut r = env.renderer_with(size, quality)?;
     match setting {
-        "no shadows" => r.set_shadows(false),
-        "no reflections" => r.set_reflections(false),
-        _ => {}
+        FrameSetting::AsConfigured => {}
+        FrameSetting::NoShadows => r.set_shadows(false),
+        FrameSetting::NoReflections => r.set_reflections(false),
     }
     let camera = env.camera_id();
     r.profile(env.world_mut(), camera)?;
     let mut sum = FrameProfile::default();
     for _ in 0..frames {
-        let (_, p) = r.profile(env.world_mut(), camera)?;
-        sum = FrameProfile {
-            scene_update: sum.scene_update + p.scene_update,
-            draw: sum.draw + p.draw,
-            read_back: sum.read_back + p.read_back,
-            convert: sum.convert + p.convert,
-        };
+        sum += r.profile(env.world_mut(), camera)?.1;
     }
     let ms = |s: f64| 1e3 * s / frames as f64;
     Ok(FrameProfileRow {
@@ -120,8 +143,8 @@ pub fn run(task: &str, robot: RobotKind, seconds: f64, quality: RenderQuality) -
     let (f128, f480, fseg) = (fps(128, false)?, fps(480, false)?, fps(128, true)?);
     let mut frame_profile = Vec::new();
     for size in [128, 480] {
-        for setting in ["as configured", "no shadows", "no reflections"] {
-            frame_profile.push(profile_frames(&mut env, size, quality, setting, 10)?);
+        for setting in FrameSetting::ALL {
+            frame_profile.push(profile_frames(&mut env, size, quality, setting, PROFILE_FRAMES)?);
         }
     }
     let b = SimBench {

@@ -16,11 +16,11 @@ pub fn sim(task: &str, robot: RobotKind, seconds: f64, quality: RenderQuality, j
             "{} on {}: {:.0} physics steps/s, {:.1} env steps/s (expert, no rendering), render {:.1} frames/s at 128 px, {:.1} at 480 px, {:.1} at 128 px with depth + segmentation\n",
             b.task, b.robot, b.physics_steps_per_s, b.env_steps_per_s, b.render_fps_128, b.render_fps_480, b.render_depth_seg_fps_128
         );
-        text += &format!("an RGB frame, ms (mean of 10):\n{:>5} {:<15} {:>12} {:>8} {:>9} {:>8} {:>8}", "size", "setting", "scene update", "draw", "read-back", "convert", "total");
+        text += &format!("an RGB frame, ms (mean of {}):\n{:>5} {:<15} {:>12} {:>8} {:>9} {:>8} {:>8}", crate::bench::sim::PROFILE_FRAMES, "size", "setting", "scene update", "draw", "read-back", "convert", "total");
         for r in &b.frame_profile {
             text += &format!(
                 "\n{:>5} {:<15} {:>12.2} {:>8.2} {:>9.2} {:>8.2} {:>8.2}",
-                r.size, r.setting, r.scene_update_ms, r.draw_ms, r.read_back_ms, r.convert_ms, r.total_ms
+                r.size, r.setting.name(), r.scene_update_ms, r.draw_ms, r.read_back_ms, r.convert_ms, r.total_ms
             );
         }
         text

@@ -45,11 +45,11 @@ pub fn draw_episode(dir: &Path, index: usize, out: &Path) -> Result<DrawnEpisode
             let frames: Vec<Vec<u8>> = ep.frames_index.iter().enumerate().map(|(f, &step)| {
                 let mut img = image::RgbImage::from_raw(s as u32, s as u32, ep.frames[f * s * s * 3..(f + 1) * s * s * 3].to_vec()).expect("frame is S x S x 3");
                 let t = step as usize;
-                for &p in &ep.filtered_indices {
+                let at = |p: i64| {
                     let o = (t * n + p as usize) * 3;
-                    let colour = if tracks[o + 2] > 0.5 { image::Rgb([255, 230, 0]) } else { image::Rgb([60, 120, 255]) };
-                    imageproc::drawing::draw_filled_circle_mut(&mut img, (tracks[o] as i32, tracks[o + 1] as i32), radius, colour);
-                }
+                    (tracks[o], tracks[o + 1], tracks[o + 2] > 0.5)
+                };
+                crate::flow::draw_keypoints(&mut img, ep.filtered_indices.iter().map(|&p| at(p)), radius);
                 img.into_raw()
             }).collect();
             write_gif(out, &frames, s, s, 10.0)?;

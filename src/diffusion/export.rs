@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::{Condition, FlowGenerator};
-use crate::flow::{draw_tracks, grid_in_box, point_tracks};
+use crate::flow::{draw_keypoints, draw_tracks, grid_in_box, point_tracks};
 use crate::io::{write_gif, write_png, Npz};
 use crate::nn::{device, ComputeDevice};
 use crate::robots::RobotKind;
@@ -81,11 +81,7 @@ pub fn generate_to(checkpoint: &Path, source: Source, seed: u64, out: &Path, kin
     let frames: Vec<Vec<u8>> = (0..flow.t)
         .map(|k| {
             let mut f = base.clone();
-            for &p in &points {
-                let (u, v, vis) = flow.at(k, p);
-                let c = if vis { image::Rgb([255, 230, 0]) } else { image::Rgb([60, 120, 255]) };
-                imageproc::drawing::draw_filled_circle_mut(&mut f, (u as i32, v as i32), (size as i32 / 128).max(1), c);
-            }
+            draw_keypoints(&mut f, points.iter().map(|&p| flow.at(k, p)), (size as i32 / 128).max(1));
             f.into_raw()
         })
         .collect();

@@ -34,6 +34,14 @@ pub fn draw_tracks(image: &mut RgbImage, tracks: &[Vec<(f32, f32)>], dot_radius:
     }
 }
 
+/// Draws keypoints at one instant: yellow where visible, blue where hidden.
+pub fn draw_keypoints(image: &mut RgbImage, points: impl IntoIterator<Item = (f32, f32, bool)>, dot_radius: i32) {
+    for (u, v, visible) in points {
+        let colour = if visible { Rgb([255, 230, 0]) } else { Rgb([60, 120, 255]) };
+        draw_filled_circle_mut(image, (u as i32, v as i32), dot_radius, colour);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,7 +10,7 @@ mod metrics;
 mod tensor;
 
 pub use detector::{BBox, Detector, SegmentationDetector};
-pub use draw::{draw_tracks, point_tracks, time_colour};
+pub use draw::{draw_keypoints, draw_tracks, point_tracks, time_colour};
 pub use filters::{moving_mask, sample_points, segment_mask, FilterConfig, SegmentRule};
 pub use grid::grid_in_box;
 pub use metrics::{apply_displacement, centroid, delta_flow, delta_flow_points, flow_errors, mean_displacement, positions, zero_motion, FlowErrors};

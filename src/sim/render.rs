@@ -107,6 +107,15 @@ pub struct FrameProfile {
     pub convert: f64,
 }
 
+impl std::ops::AddAssign for FrameProfile {
+    fn add_assign(&mut self, o: Self) {
+        self.scene_update += o.scene_update;
+        self.draw += o.draw;
+        self.read_back += o.read_back;
+        self.convert += o.convert;
+    }
+}
+
 impl FrameProfile {
     pub fn total(&self) -> f64 {
         self.scene_update + self.draw + self.read_back + self.convert
@@ -221,16 +230,18 @@ impl Renderer {
         mjrRect { left: 0, bottom: 0, width: self.width as i32, height: self.height as i32 }
     }
 
-    fn draw(&mut self, segment: bool, rgb: &mut [u8], depth: Option<&mut [f32]>) {
+    /// Draws and reads the pixels back; `between` runs after the draw is
+    /// queued (the profile closes its stage there).
+    fn draw(&mut self, segment: bool, rgb: &mut [u8], depth: Option<&mut [f32]>, between: impl FnOnce()) {
         self.scene.flags[mjtRndFlag::mjRND_SEGMENT as usize] = segment as u8;
         self.scene.flags[mjtRndFlag::mjRND_IDCOLOR as usize] = segment as u8;
         let vp = self.viewport();
         let con = self.context.ffi() as *const mjrContext;
         // SAFETY: buffers hold width*height pixels; the context is current.
-        unsafe {
-            mjr_render(vp, &mut *self.scene, con);
-            mjr_readPixels(rgb.as_mut_ptr(), depth.map_or(std::ptr::null_mut(), |d| d.as_mut_ptr()), vp, con);
-        }
+        unsafe { mjr_render(vp, &mut *self.scene, con) };
+        between();
+        // SAFETY: as above.
+        unsafe { mjr_readPixels(rgb.as_mut_ptr(), depth.map_or(std::ptr::null_mut(), |d| d.as_mut_ptr()), vp, con) };
         self.scene.flags[mjtRndFlag::mjRND_SEGMENT as usize] = 0;
         self.scene.flags[mjtRndFlag::mjRND_IDCOLOR as usize] = 0;
     }
@@ -241,7 +252,7 @@ impl Renderer {
         let (w, h) = (self.width, self.height);
         let mut rgb = vec![0u8; w * h * 3];
         let mut depth = with_depth.then(|| vec![0f32; w * h]);
-        self.draw(false, &mut rgb, depth.as_deref_mut());
+        self.draw(false, &mut rgb, depth.as_deref_mut(), || {});
         flip_rows(&mut rgb, w * 3);
         if let Some(d) = depth.as_mut() {
             flip_rows(d, w);
@@ -258,6 +269,7 @@ impl Renderer {
     /// stages (for `genflow bench sim`; the finishes make it a little slower
     /// than a plain frame).
     pub fn profile(&mut self, world: &mut World, camera: usize) -> Result<(Frame, FrameProfile), SimError> {
+        // Seconds since the last mark, after the GL work queued so far is done.
         let lap = |t: &mut Instant| {
             // SAFETY: the renderer's context is current (made so by `update`).
             unsafe { mjr_finish() };
@@ -270,13 +282,8 @@ impl Renderer {
         let scene_update = lap(&mut t);
         let (w, h) = (self.width, self.height);
         let mut rgb = vec![0u8; w * h * 3];
-        let vp = self.viewport();
-        let con = self.context.ffi() as *const mjrContext;
-        // SAFETY: as in `draw`: the buffer holds width*height pixels; the context is current.
-        unsafe { mjr_render(vp, &mut *self.scene, con) };
-        let draw = lap(&mut t);
-        // SAFETY: as above.
-        unsafe { mjr_readPixels(rgb.as_mut_ptr(), std::ptr::null_mut(), vp, con) };
+        let mut draw = 0.0;
+        self.draw(false, &mut rgb, None, || draw = lap(&mut t));
         let read_back = lap(&mut t);
         flip_rows(&mut rgb, w * 3);
         let convert = t.elapsed().as_secs_f64();
@@ -288,7 +295,7 @@ impl Renderer {
         self.update(world, camera)?;
         let (w, h) = (self.width, self.height);
         let mut ids = vec![0u8; w * h * 3];
-        self.draw(true, &mut ids, None);
+        self.draw(true, &mut ids, None, || {});
         flip_rows(&mut ids, w * 3);
         // Scene geom index (segid) -> (object type, object id).
         let ngeom = self.scene.ngeom as usize;
