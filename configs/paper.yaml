@@ -115,7 +115,7 @@ rl:
   require_release: false   # true: complete only once the gripper has let go too (pick-n-place; the task's own test, TASKS.md's and Im2Flow2Act's, looks at the mug only)
   end_on_failure: false    # true: an episode ends when its task has failed (pick-n-place: the mug knocked over), a terminal state; genflow's addition, the paper runs every episode to its time limit
   obs_norm: seed-frames    # none | seed-frames: each observation dimension centred and scaled by its seed-frame mean and deviation, then frozen
-  overlap: true            # each update runs beside the environment step it follows (two cores; the same results as false)
+  overlap: true            # each update beside the env step it follows, evaluations on two envs (two cores; the same results as false)
   spread_update: false     # true: with update_every > 1, each update runs beside all the steps up to the next (lagged actions)
 tracker:
   model:

@@ -818,14 +818,17 @@ fn a_knocked_over_mug_ends_the_episode_only_with_end_on_failure() {
     }
 }
 
-/// `rl.overlap` runs each update beside the environment step; it gives
-/// the same episodes and the same networks as running them in turn.
+/// `rl.overlap` runs each update beside the environment step and shares
+/// the evaluations with a second environment; it gives the same episodes,
+/// the same networks and the same evaluations as running them in turn.
 #[test]
 fn overlapped_updates_give_the_same_run_as_serial_ones() {
     let flow = flow_model().to_str().unwrap().to_string();
     let dir = scratch("overlap");
     let mut c = tiny();
     c.rl.frames = 300;
+    // Three episodes: with overlap the evaluation thread plays the middle one.
+    c.rl.eval_episodes = 3;
     let runs: Vec<PathBuf> = [true, false]
         .into_iter()
         .map(|overlap| {
@@ -842,6 +845,9 @@ fn overlapped_updates_give_the_same_run_as_serial_ones() {
     for f in ["actor.safetensors", "critic.safetensors", "critic_target.safetensors"] {
         assert!(tensors(&runs[0].join(f)) == tensors(&runs[1].join(f)), "{f} differs");
     }
+    let evals = |r: &PathBuf| std::fs::read_to_string(r.join("eval.csv")).unwrap();
+    assert!(evals(&runs[0]).lines().count() >= 4, "the run evaluated its policy after updates");
+    assert_eq!(evals(&runs[0]), evals(&runs[1]), "the split evaluation differs from one in turn");
     let csv = std::fs::read_to_string(runs[0].join("train.csv")).unwrap();
     let loss = csv.lines().next().unwrap().split(',').position(|h| h == "critic_loss").unwrap();
     assert!(csv.lines().skip(1).any(|l| !l.split(',').nth(loss).unwrap().is_empty()), "the runs updated their networks");

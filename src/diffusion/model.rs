@@ -259,8 +259,7 @@ impl Denoiser {
         let levels = autoencoder.encoder.downs.len();
         let (lh, lw) = (h >> levels, w >> levels);
         let k = sampling.samples.max(1);
-        device.seed(seed);
-        let mut x = Tensor::<5>::random([k, t, zc, lh, lw], Distribution::Normal(0.0, 1.0), device);
+        let mut x = Tensor::<5>::from_data(initial_noise([k, t, zc, lh, lw], seed), device);
         let ctx = self.context_without(&[cond], w, sampling.drop, device);
         let [_, m, d] = ctx.dims();
         let ctx = ctx.expand([k, m, d]);
@@ -284,9 +283,32 @@ impl Denoiser {
     }
 }
 
+/// The sampler's starting noise for `seed`: N(0, 1) drawn from a stream of
+/// its own (not the device's global seed), so that flows made at once on
+/// several threads do not race for one generator. The stream is the one
+/// burn's CPU backend seeds with `device.seed(seed)`, so the numbers are
+/// those `Tensor::random` gave before, and the same on every device.
+fn initial_noise(shape: [usize; 5], seed: u64) -> TensorData {
+    use rand_burn::SeedableRng;
+    let mut rng = rand_burn::rngs::StdRng::seed_from_u64(seed);
+    TensorData::random::<f32, _, _>(shape, Distribution::Normal(0.0, 1.0), &mut rng)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_samplers_noise_is_the_seeded_cpu_backends_draw() {
+        let shape = [2, 3, 4, 5, 6];
+        let values = |d: TensorData| d.convert::<f32>().try_into_vec::<f32>().unwrap();
+        let drawn = {
+            let (_seeded, device) = crate::nn::seeded_for_test(77);
+            values(Tensor::<5>::random(shape, Distribution::Normal(0.0, 1.0), &device).into_data())
+        };
+        assert_eq!(values(initial_noise(shape, 77)), drawn);
+        assert_ne!(values(initial_noise(shape, 78)), drawn);
+    }
 
     #[test]
     fn static_points_take_the_nearest_moving_points_motion() {

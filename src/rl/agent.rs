@@ -149,6 +149,22 @@ fn dense_to_modules(d: &DenseLearner, qnet: &QNet, actor: &Actor, target: &Criti
     Ok((qnet, actor, target))
 }
 
+/// The mean action of a dense learner's actor, with the observation
+/// statistics it was trained with: what acting in an evaluation needs,
+/// detached from the learner so that another thread can act with it.
+#[derive(Clone, Debug)]
+pub struct MeanPolicy {
+    actor: DenseActor,
+    obs_norm: Option<ObsNorm>,
+}
+
+impl MeanPolicy {
+    /// `Agent::act(obs, 0.0, _)` of the agent it was taken from.
+    pub fn act(&self, obs: &Obs) -> Vec<f32> {
+        self.actor.act(&batch_obs(obs, self.obs_norm.as_ref()), 1)
+    }
+}
+
 impl Agent {
     /// A fresh learner on `device` (an autodiff device is made from it).
     pub fn new(cfg: AgentConfig, device: &Device) -> Self {
@@ -208,6 +224,13 @@ impl Agent {
         }
         let n = Normal::new(0.0, std).expect("a positive std");
         mu.into_iter().map(|m| (m as f64 + n.sample(rng)).clamp(-1.0, 1.0) as f32).collect()
+    }
+
+    /// The policy `act` follows with `std` = 0, detached from the learner;
+    /// `None` for burn's learner (pixels, a GPU), whose networks stay on its device.
+    pub fn mean_policy(&self) -> Option<MeanPolicy> {
+        let actor = self.acting.as_ref().or(self.dense.as_ref().map(|d| &d.actor))?;
+        Some(MeanPolicy { actor: actor.clone(), obs_norm: self.obs_norm.clone() })
     }
 
     /// Uniform random actions (seed frames and the exploration steps).

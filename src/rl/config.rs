@@ -294,8 +294,10 @@ pub struct RlConfig {
     /// by the encoder either way.
     #[serde(default)]
     pub obs_norm: ObsNormKind,
-    /// Run each update beside the environment step it follows (two cores);
-    /// the results are the same as with `false`, which runs them in turn.
+    /// Run each update beside the environment step it follows, and play
+    /// every other evaluation episode on a second environment of its own
+    /// thread (two cores; the dense learner's evaluations); the results are
+    /// the same as with `false`, which runs them in turn.
     #[serde(default = "yes")]
     pub overlap: bool,
     /// With `update_every` k > 1: each update runs beside the k environment

@@ -22,14 +22,15 @@ use super::seeds::{train_seed, EVAL_SEED_BASE, FRESH_SEED_BASE, SELECT_SEED_BASE
 use super::config::{ObsNormKind, RlConfig};
 use super::obs_norm::ObsNorm;
 use super::curriculum::draw_share;
+use super::evaluation::{evaluate, evaluate_split, EvalWorker};
 use super::flow_env::{FlowEnv, StepOut};
 use super::loop_times::{LoopTimes, StepTimes};
 use super::replay::{Batch, Episode, Replay};
-use super::outcome::{EpisodeEnd, EpisodeOutcome};
 use super::reward::RewardTerms;
 use crate::diffusion::FlowGenerator;
 use crate::io::{line_plot, read_csv, write_atomic, write_csv, write_state, Plot, Report, RunDir, Series};
 use crate::nn::{device, ComputeDevice};
+use burn::tensor::Device;
 
 /// Which starts `eval` runs a policy from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, clap::ValueEnum)]
@@ -140,9 +141,14 @@ pub struct RunConfig {
 
 /// The environment, flow model included, for a run's config.
 pub fn make_env(cfg: &RlConfig, kind: ComputeDevice, seed: u64) -> Result<FlowEnv> {
+    make_env_on(cfg, device(kind, seed)?)
+}
+
+/// `make_env` with the flow model on `dev` as it is (not reseeded).
+pub fn make_env_on(cfg: &RlConfig, dev: Device) -> Result<FlowEnv> {
     let generator = match &cfg.flow_checkpoint {
         Some(dir) => {
-            let mut g = FlowGenerator::open(dir, device(kind, seed)?).with_context(|| format!("rl.flow_checkpoint {}", dir.display()))?;
+            let mut g = FlowGenerator::open(dir, dev).with_context(|| format!("rl.flow_checkpoint {}", dir.display()))?;
             if cfg.ddim_steps > 0 {
                 g.sampling.steps = cfg.ddim_steps;
             }
@@ -188,38 +194,6 @@ pub fn agent_config(cfg: &RlConfig, env: &FlowEnv, seed: u64, kind: ComputeDevic
     }
 }
 
-/// Runs `episodes` evaluation episodes with the mean action, from the
-/// starts `seed_base`, `seed_base + 1`, ...; (success rate, mean return,
-/// how each episode ended). `on_step` sees the env after each reset (no
-/// decision) and after each decision (the action taken and what it was
-/// paid).
-pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u64, mut on_step: impl FnMut(&mut FlowEnv, usize, Option<(&[f32], &RewardTerms)>) -> Result<()>) -> Result<(f64, f64, Vec<EpisodeEnd>)> {
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let (mut outcomes, mut ret) = (Vec::new(), 0.0);
-    for j in 0..episodes {
-        let seed = seed_base + j as u64;
-        let mut obs = env.reset(seed, seed)?;
-        on_step(env, j, None)?;
-        let mut success = false;
-        loop {
-            let a = agent.act(&obs, 0.0, &mut rng);
-            let out = env.step(&a)?;
-            on_step(env, j, Some((&a, &out.terms)))?;
-            ret += out.terms.total;
-            success |= out.success;
-            obs = out.obs;
-            if out.done {
-                break;
-            }
-        }
-        let outcome = EpisodeOutcome::of(success, env.subgoal_seen(), &env.phase());
-        let unmet = if outcome == EpisodeOutcome::Complete { Vec::new() } else { env.unmet() };
-        outcomes.push(EpisodeEnd { outcome, unmet, released: env.env.released(), gap_to_flow_end: env.gap_to_flow_end() });
-    }
-    let n = episodes.max(1) as f64;
-    Ok((outcomes.iter().filter(|e| e.outcome.is_success()).count() as f64 / n, ret / n, outcomes))
-}
-
 pub struct TrainOutcome {
     pub state: RlState,
     pub evals: Vec<EvalRow>,
@@ -239,6 +213,10 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     let mut env = make_env(cfg, kind, seed)?;
     run.create(&run_cfg)?;
     let dev = device(kind, seed)?;
+    // The evaluation thread's flow model goes on this device when it is
+    // first needed; it is made now so that making it then reseeds nothing.
+    let eval_device = dev.clone();
+    let mut eval_worker: Option<EvalWorker> = None;
     let mut agent = Agent::new(agent_config(cfg, &env, seed, kind), &dev);
     let (obs_dim, pixels) = env.obs_spec();
     let mut replay = Replay::new(obs_dim, pixels.is_some(), env.action_dim(), cfg.replay_capacity);
@@ -373,7 +351,16 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         times.bookkeeping_s += watch.elapsed().as_secs_f64();
         if state.frames >= next_eval || last {
             let watch = Instant::now();
-            let (rate, ret, _) = evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _, _| Ok(()))?;
+            // Both cores play when the policy can leave the learner's thread.
+            let (rate, ret, _) = match agent.mean_policy().filter(|_| cfg.overlap && cfg.eval_episodes > 1) {
+                Some(policy) => {
+                    if eval_worker.is_none() {
+                        eval_worker = Some(EvalWorker::spawn(cfg.clone(), eval_device.clone())?);
+                    }
+                    evaluate_split(&policy, &mut env, eval_worker.as_ref().expect("made above"), cfg.eval_episodes, SELECT_SEED_BASE)?
+                }
+                None => evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _, _| Ok(()))?,
+            };
             times.evaluations_s += watch.elapsed().as_secs_f64();
             times.evaluations += 1;
             evals.push(EvalRow { frame: state.frames, success_rate: rate, mean_return: ret });
