@@ -396,7 +396,7 @@ fn the_best_policy_is_kept_and_eval_uses_it() {
     assert!(!err.status.success() && String::from_utf8_lossy(&err.stderr).contains("only 2 training starts"), "{}", String::from_utf8_lossy(&err.stderr));
     // --trace writes one row per decision (and one per reset) of every episode.
     let trace = dir.join("trace.csv");
-    ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "2", "--trace", trace.to_str().unwrap()]);
+    let traced = ok(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "2", "--trace", trace.to_str().unwrap(), "--json"]);
     let text = std::fs::read_to_string(&trace).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let col = |k: &str| header.iter().position(|&h| h == k).unwrap_or_else(|| panic!("no column {k} in {header:?}"));
@@ -425,6 +425,10 @@ fn the_best_policy_is_kept_and_eval_uses_it() {
     let v: serde_json::Value = serde_json::from_str(summary.trim()).unwrap();
     let mean = v["rows"][0]["mean_return"].as_f64().unwrap();
     assert!((mean - returns.iter().sum::<f64>() / 2.0).abs() < 1e-6 * mean.abs().max(1.0), "the trace's terms give the mean return {mean}: {returns:?}");
+    // Without a trace the second episode is played on a second environment
+    // (rl.overlap); with one both are played in turn: the same figures.
+    let traced: serde_json::Value = serde_json::from_str(traced.trim()).unwrap();
+    assert_eq!(traced["rows"], v["rows"], "the split evaluation differs from one in turn");
     // A trace into a folder that does not exist fails before the evaluation runs.
     let bad = dir.join("no-such-folder").join("trace.csv");
     let err = genflow(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1", "--trace", bad.to_str().unwrap()]);

@@ -6,7 +6,7 @@
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 
-use super::{evaluate, load_policy, read_run_config, ChosenPolicy, EvalStarts, HeldOut, NoiseConfig, NoiseEvalRow, OutcomeCounts, TraceRow, PAPER_SETTINGS};
+use super::{evaluate, evaluate_split, load_policy, FlowEnv, RewardTerms, SideEnv, read_run_config, ChosenPolicy, EvalStarts, HeldOut, NoiseConfig, NoiseEvalRow, OutcomeCounts, TraceRow, PAPER_SETTINGS};
 use crate::io::write_gif;
 use crate::nn::ComputeDevice;
 
@@ -58,15 +58,25 @@ pub fn evaluate_run(dir: &Path, req: &EvalRequest, kind: ComputeDevice) -> Resul
         let record = i == 0;
         policy = Some(p.chosen.clone());
         let seed_base = req.starts.seed_base(&p.cfg.rl);
-        let (rate, ret, outcomes) = evaluate(&p.agent, &mut p.env, req.episodes, seed_base, |env, ep, decision| {
+        let trace = record && req.trace.is_some();
+        let on_step = |env: &mut FlowEnv, ep: usize, decision: Option<(&[f32], &RewardTerms)>| {
             if record && ep == 0 {
                 frames.push(env.overlay_frame()?);
             }
-            if record && req.trace.is_some() {
+            if trace {
                 trace_rows.push(TraceRow::of(env, ep, decision));
             }
             Ok(())
-        })?;
+        };
+        // Both cores play unless the trace must watch every episode on one
+        // environment (the same figures either way: `rl.overlap`).
+        let (rate, ret, outcomes) = match p.agent.mean_policy().filter(|_| !trace && p.cfg.rl.overlap && req.episodes > 1) {
+            Some(mean) => {
+                let side = SideEnv::spawn(p.cfg.rl.clone(), crate::nn::device(kind, p.cfg.seed)?)?;
+                evaluate_split(&mean, &mut p.env, &side, req.episodes, seed_base, on_step)?
+            }
+            None => evaluate(&p.agent, &mut p.env, req.episodes, seed_base, on_step)?,
+        };
         if record && !frames.is_empty() {
             let path = dir.join("eval.gif");
             let s = p.env.image_size();

@@ -1,20 +1,17 @@
 //! Evaluation episodes: the policy's mean action from fixed starts, played
 //! in turn on one environment, or shared with a second environment on a
-//! thread of its own (`EvalWorker`, with `rl.overlap`) so that both cores
+//! thread of its own (`SideEnv`, with `rl.overlap`) so that both cores
 //! play. An episode's result depends only on the policy and its start (a
 //! reset restores the whole state; a start's generated flow is the same on
 //! any environment), so the split gives the numbers one environment gives.
 
 use anyhow::{anyhow, Result};
-use burn::tensor::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::sync::mpsc::{channel, Receiver, Sender};
-use std::thread::JoinHandle;
 
 use super::agent::{Agent, MeanPolicy};
-use super::config::RlConfig;
 use super::flow_env::FlowEnv;
+use super::side_env::SideEnv;
 use super::outcome::{EpisodeEnd, EpisodeOutcome};
 use super::replay::Obs;
 use super::reward::RewardTerms;
@@ -75,15 +72,16 @@ pub fn evaluate(agent: &Agent, env: &mut FlowEnv, episodes: usize, seed_base: u6
     Ok(summarise(played))
 }
 
-/// `evaluate` without `on_step`, the odd-numbered episodes played by
-/// `worker` beside the even-numbered ones on `env`. Each environment keeps
-/// the flows of the starts it plays, so every start's flow is made once.
-pub fn evaluate_split(policy: &MeanPolicy, env: &mut FlowEnv, worker: &EvalWorker, episodes: usize, seed_base: u64) -> Result<(f64, f64, Vec<EpisodeEnd>)> {
+/// `evaluate` with the odd-numbered episodes played by `side` beside the
+/// even-numbered ones on `env`; `on_step` sees `env`'s episodes only. Each
+/// environment keeps the flows of the starts it plays, so every start's
+/// flow is made once.
+pub fn evaluate_split(policy: &MeanPolicy, env: &mut FlowEnv, side: &SideEnv, episodes: usize, seed_base: u64, mut on_step: impl FnMut(&mut FlowEnv, usize, Option<(&[f32], &RewardTerms)>) -> Result<()>) -> Result<(f64, f64, Vec<EpisodeEnd>)> {
     let seed = |j: usize| seed_base + j as u64;
-    worker.start(policy.clone(), (1..episodes).step_by(2).map(seed).collect())?;
-    let mine: Result<Vec<PlayedEpisode>> = (0..episodes).step_by(2).map(|j| play_episode(|obs| policy.act(obs), env, seed(j), |_, _| Ok(()))).collect();
-    // The worker's answer is taken even when this side failed, so that it is idle after.
-    let theirs = worker.finish();
+    side.start_play(policy.clone(), (1..episodes).step_by(2).map(seed).collect())?;
+    let mine: Result<Vec<PlayedEpisode>> = (0..episodes).step_by(2).map(|j| play_episode(|obs| policy.act(obs), env, seed(j), |env, d| on_step(env, j, d))).collect();
+    // The side's answer is taken even when this side failed, so that it is idle after.
+    let theirs = side.finish_play();
     let (mine, theirs) = (mine?, theirs?);
     let mut played = Vec::with_capacity(episodes);
     let (mut mine, mut theirs) = (mine.into_iter(), theirs.into_iter());
@@ -92,67 +90,4 @@ pub fn evaluate_split(policy: &MeanPolicy, env: &mut FlowEnv, worker: &EvalWorke
         played.push(next.ok_or_else(|| anyhow!("the evaluation thread returned too few episodes"))?);
     }
     Ok(summarise(played))
-}
-
-/// The evaluation's second environment: a thread that builds its own
-/// `FlowEnv` (flow model, renderer, caches: none of them leave their
-/// thread) and plays the episodes it is sent.
-pub struct EvalWorker {
-    jobs: Option<Sender<(MeanPolicy, Vec<u64>)>>,
-    results: Receiver<Result<Vec<PlayedEpisode>>>,
-    thread: Option<JoinHandle<()>>,
-}
-
-impl EvalWorker {
-    /// Starts the thread and waits until its environment for `cfg` is built
-    /// on `device` (a device made before training, so that building it
-    /// reseeds nothing the learner draws from).
-    pub fn spawn(cfg: RlConfig, device: Device) -> Result<Self> {
-        let (jobs, job_rx) = channel::<(MeanPolicy, Vec<u64>)>();
-        let (result_tx, results) = channel();
-        let thread = std::thread::Builder::new().name("eval-env".into()).spawn(move || {
-            let mut env = match super::train::make_env_on(&cfg, device) {
-                Ok(env) => env,
-                Err(e) => {
-                    let _ = result_tx.send(Err(e.context("the evaluation thread's environment")));
-                    return;
-                }
-            };
-            if result_tx.send(Ok(Vec::new())).is_err() {
-                return;
-            }
-            for (policy, seeds) in job_rx {
-                let played = seeds.iter().map(|&s| play_episode(|obs| policy.act(obs), &mut env, s, |_, _| Ok(()))).collect();
-                if result_tx.send(played).is_err() {
-                    return;
-                }
-            }
-        })?;
-        let worker = Self { jobs: Some(jobs), results, thread: Some(thread) };
-        worker.finish()?;
-        Ok(worker)
-    }
-
-    fn start(&self, policy: MeanPolicy, seeds: Vec<u64>) -> Result<()> {
-        let jobs = self.jobs.as_ref().expect("the job queue lives as long as the worker");
-        jobs.send((policy, seeds)).map_err(|_| anyhow!("the evaluation thread has stopped"))
-    }
-
-    fn finish(&self) -> Result<Vec<PlayedEpisode>> {
-        self.results.recv().map_err(|_| anyhow!("the evaluation thread has stopped"))?
-    }
-}
-
-impl Drop for EvalWorker {
-    fn drop(&mut self) {
-        // Closing the queue ends the thread's loop.
-        self.jobs.take();
-        if let Some(t) = self.thread.take() {
-            if let Err(panic) = t.join() {
-                if !std::thread::panicking() {
-                    std::panic::resume_unwind(panic);
-                }
-            }
-        }
-    }
 }

@@ -240,6 +240,30 @@ impl FlowEnv {
         self.cfg.train_starts > 0 || seed >= super::seeds::EVAL_SEED_BASE
     }
 
+    /// Whether a reset to `seed` would make a generated flow: a start that
+    /// comes back and has none yet.
+    pub fn lacks_flow(&self, seed: u64) -> bool {
+        self.generator.is_some() && self.comes_back(seed) && !self.cache.contains_key(&seed)
+    }
+
+    /// The generated flow of start `seed` (made by a reset when there is
+    /// none yet), for another environment of the same config to adopt;
+    /// `None` without a flow model or for a start that does not come back.
+    pub fn made_flow(&mut self, seed: u64) -> Result<Option<EpisodeFlow>> {
+        if self.lacks_flow(seed) {
+            self.reset(seed, seed)?;
+        }
+        Ok(self.cache.get(&seed).map(|f| (**f).clone()))
+    }
+
+    /// A flow `made_flow` gave on another environment of this config: the
+    /// flow a reset to `seed` here would make.
+    pub fn adopt_flow(&mut self, seed: u64, flow: EpisodeFlow) {
+        if self.comes_back(seed) {
+            self.cache.insert(seed, Rc::new(flow));
+        }
+    }
+
     /// The generated flow of the initial condition of `seed` (made once).
     fn episode_flow(&mut self, seed: u64, frame: &crate::sim::Frame, seg: &crate::sim::Segmentation) -> Result<Option<Rc<EpisodeFlow>>> {
         let Some(generator) = self.generator.clone() else { return Ok(None) };

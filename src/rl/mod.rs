@@ -20,6 +20,7 @@ mod replay;
 pub mod results;
 mod reward;
 mod seeds;
+mod side_env;
 mod trace;
 mod train;
 
@@ -38,5 +39,6 @@ pub use results::{HeldOut, NoiseEvalRow, RunResult, HELDOUT_FILE, PAPER_TASKS};
 pub use policy::{chosen_policy, load_policy, read_run_config, ChosenPolicy, Policy};
 pub use trace::TraceRow;
 pub use seeds::{train_seed, EVAL_SEED_BASE, SELECT_SEED_BASE};
-pub use evaluation::{evaluate, evaluate_split, play_episode, EvalWorker, PlayedEpisode};
+pub use evaluation::{evaluate, evaluate_split, play_episode, PlayedEpisode};
+pub use side_env::SideEnv;
 pub use train::{agent_config, make_env, make_env_on, step_and_update, train, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EvalStarts};

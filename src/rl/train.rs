@@ -17,12 +17,13 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::Instant;
 
-use super::agent::{Agent, AgentConfig, PendingUpdate, UpdateMetrics};
+use super::agent::{Agent, AgentConfig, LearnerKind, PendingUpdate, UpdateMetrics};
 use super::seeds::{train_seed, EVAL_SEED_BASE, FRESH_SEED_BASE, SELECT_SEED_BASE};
 use super::config::{ObsNormKind, RlConfig};
 use super::obs_norm::ObsNorm;
 use super::curriculum::draw_share;
-use super::evaluation::{evaluate, evaluate_split, EvalWorker};
+use super::evaluation::{evaluate, evaluate_split};
+use super::side_env::SideEnv;
 use super::flow_env::{FlowEnv, StepOut};
 use super::loop_times::{LoopTimes, StepTimes};
 use super::replay::{Batch, Episode, Replay};
@@ -212,12 +213,15 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     // The flow model and the task are checked before anything is written.
     let mut env = make_env(cfg, kind, seed)?;
     run.create(&run_cfg)?;
+    let agent_cfg = agent_config(cfg, &env, seed, kind);
+    // The second environment, where the policy can act on another thread
+    // (the dense learner's): built before the reseed below, so that the
+    // learner's weights are drawn as in a run without it.
+    let side = (cfg.overlap && agent_cfg.pixels.is_none() && agent_cfg.learner == LearnerKind::Dense)
+        .then(|| -> Result<SideEnv> { SideEnv::spawn(cfg.clone(), device(kind, seed)?) })
+        .transpose()?;
     let dev = device(kind, seed)?;
-    // The evaluation thread's flow model goes on this device when it is
-    // first needed; it is made now so that making it then reseeds nothing.
-    let eval_device = dev.clone();
-    let mut eval_worker: Option<EvalWorker> = None;
-    let mut agent = Agent::new(agent_config(cfg, &env, seed, kind), &dev);
+    let mut agent = Agent::new(agent_cfg, &dev);
     let (obs_dim, pixels) = env.obs_spec();
     let mut replay = Replay::new(obs_dim, pixels.is_some(), env.action_dim(), cfg.replay_capacity);
     let mut rows: Vec<EpisodeRow> = read_csv(&dir.join("train.csv"))?;
@@ -263,14 +267,27 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         // Drawn only with demo resets on, so that runs without them keep their random streams.
         let mut demo_share = None;
         let watch = Instant::now();
-        let (mut obs, demo_steps) = if cfg.demo_resets > 0.0 && rng.random::<f64>() < cfg.demo_resets {
+        // A start without its flow yet: the second environment makes the
+        // next new start's flow meanwhile (the flow a reset here would make).
+        let prefetch = match &side {
+            Some(side) if env.lacks_flow(start) => next_new_start(cfg, seed, e, start, &env).map(|s| side.start_flow(s).map(|()| s)).transpose()?,
+            _ => None,
+        };
+        let reset = if cfg.demo_resets > 0.0 && rng.random::<f64>() < cfg.demo_resets {
             let history = rows.iter().filter_map(|r| r.demo_share.map(|s| (s, r.success)));
             let share = draw_share(cfg.demo_curriculum, history, &mut rng);
             demo_share = Some(share);
-            env.reset_on_demo(start, noise_seed, share)?
+            env.reset_on_demo(start, noise_seed, share)
         } else {
-            (env.reset(start, noise_seed)?, 0)
+            env.reset(start, noise_seed).map(|obs| (obs, 0))
         };
+        // Taken even when the reset failed, so that the second environment is idle after.
+        if let (Some(side), Some(s)) = (&side, prefetch) {
+            if let Some(flow) = side.finish_flow()? {
+                env.adopt_flow(s, flow);
+            }
+        }
+        let (mut obs, demo_steps) = reset?;
         times.resets_s += watch.elapsed().as_secs_f64();
         times.episodes += 1;
         let mut episode = Episode::new(&obs);
@@ -351,15 +368,9 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         times.bookkeeping_s += watch.elapsed().as_secs_f64();
         if state.frames >= next_eval || last {
             let watch = Instant::now();
-            // Both cores play when the policy can leave the learner's thread.
-            let (rate, ret, _) = match agent.mean_policy().filter(|_| cfg.overlap && cfg.eval_episodes > 1) {
-                Some(policy) => {
-                    if eval_worker.is_none() {
-                        eval_worker = Some(EvalWorker::spawn(cfg.clone(), eval_device.clone())?);
-                    }
-                    evaluate_split(&policy, &mut env, eval_worker.as_ref().expect("made above"), cfg.eval_episodes, SELECT_SEED_BASE)?
-                }
-                None => evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _, _| Ok(()))?,
+            let (rate, ret, _) = match (&side, agent.mean_policy()) {
+                (Some(side), Some(policy)) if cfg.eval_episodes > 1 => evaluate_split(&policy, &mut env, side, cfg.eval_episodes, SELECT_SEED_BASE, |_, _, _| Ok(()))?,
+                _ => evaluate(&agent, &mut env, cfg.eval_episodes, SELECT_SEED_BASE, |_, _, _| Ok(()))?,
             };
             times.evaluations_s += watch.elapsed().as_secs_f64();
             times.evaluations += 1;
@@ -386,6 +397,12 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     bar.finish_and_clear();
     times.total_s = t0.elapsed().as_secs_f64();
     Ok(TrainOutcome { state, evals, dir: dir.to_path_buf(), times })
+}
+
+/// The start of the first episode after `episode` whose start has no flow
+/// in `env` yet (other than `now`), looking a few thousand episodes ahead.
+fn next_new_start(cfg: &RlConfig, seed: u64, episode: usize, now: u64, env: &FlowEnv) -> Option<u64> {
+    (episode + 1..episode + 4096).map(|k| train_seed(cfg, seed, k)).find(|&s| s != now && env.lacks_flow(s))
 }
 
 /// One environment step with `action` and, given a batch, one update of
