@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 use super::agent::Agent;
 use super::config::{NoiseConfig, ObsNormKind, PolicySelect, RlConfig};
 use super::flow_env::FlowEnv;
-use super::train::{agent_config, make_env, BestPolicy, RlState, RunConfig};
+use super::make_env::make_env;
+use super::train::{agent_config, BestPolicy, RlState, RunConfig};
 use crate::nn::ComputeDevice;
 
 /// A trained policy, its config and its environment.

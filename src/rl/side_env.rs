@@ -18,7 +18,7 @@ use super::evaluation::{play_episode, PlayedEpisode};
 use super::flow_env::EpisodeFlow;
 
 enum Job {
-    Play(MeanPolicy, Vec<u64>),
+    Play(Box<MeanPolicy>, Vec<u64>),
     Flow(u64),
 }
 
@@ -43,7 +43,7 @@ impl SideEnv {
         let (jobs, job_rx) = channel::<Job>();
         let (done_tx, done) = channel();
         let thread = std::thread::Builder::new().name("side-env".into()).spawn(move || {
-            let mut env = match super::train::make_env_on(&cfg, device) {
+            let mut env = match super::make_env::make_env_on(&cfg, device) {
                 Ok(env) => env,
                 Err(e) => {
                     let _ = done_tx.send(Err(e.context("train-rl's second environment")));
@@ -81,7 +81,7 @@ impl SideEnv {
 
     /// Starts playing the episodes of `seeds` with `policy`; `finish_play` takes them.
     pub fn start_play(&self, policy: MeanPolicy, seeds: Vec<u64>) -> Result<()> {
-        self.send(Job::Play(policy, seeds))
+        self.send(Job::Play(Box::new(policy), seeds))
     }
 
     pub fn finish_play(&self) -> Result<Vec<PlayedEpisode>> {
@@ -108,12 +108,11 @@ impl Drop for SideEnv {
     fn drop(&mut self) {
         // Closing the queue ends the thread's loop.
         self.jobs.take();
-        if let Some(t) = self.thread.take() {
-            if let Err(panic) = t.join() {
-                if !std::thread::panicking() {
-                    std::panic::resume_unwind(panic);
-                }
-            }
+        if let Some(t) = self.thread.take()
+            && let Err(panic) = t.join()
+            && !std::thread::panicking()
+        {
+            std::panic::resume_unwind(panic);
         }
     }
 }
