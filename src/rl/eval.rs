@@ -6,7 +6,9 @@
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 
-use super::{evaluate, evaluate_split, load_policy, FlowEnv, RewardTerms, SideEnv, read_run_config, ChosenPolicy, EvalStarts, HeldOut, NoiseConfig, NoiseEvalRow, OutcomeCounts, TraceRow, PAPER_SETTINGS};
+use super::evaluation::evaluate_split;
+use super::side_env::SideEnv;
+use super::{evaluate, load_policy, FlowEnv, RewardTerms, read_run_config, ChosenPolicy, EvalStarts, HeldOut, NoiseConfig, NoiseEvalRow, OutcomeCounts, TraceRow, PAPER_SETTINGS};
 use crate::io::write_gif;
 use crate::nn::ComputeDevice;
 

@@ -25,7 +25,7 @@ mod side_env;
 mod trace;
 mod train;
 
-pub use agent::{random_shift, Agent, AgentConfig, LearnerKind, MeanPolicy, UpdateMetrics};
+pub use agent::{random_shift, Agent, AgentConfig, LearnerKind, UpdateMetrics};
 pub use curriculum::DemoCurriculum;
 pub use eval::{evaluate_run, EvalRequest, EvalRun};
 pub use config::{ActionSpace, KEYPOINT_CHOICES, FlowClock, FlowSource, NoiseConfig, ObsKind, ObsNormKind, PolicySelect, RewardConfig, RewardKind, RlConfig};
@@ -40,7 +40,6 @@ pub use results::{HeldOut, NoiseEvalRow, RunResult, HELDOUT_FILE, PAPER_TASKS};
 pub use policy::{chosen_policy, load_policy, read_run_config, ChosenPolicy, Policy};
 pub use trace::TraceRow;
 pub use seeds::{train_seed, EVAL_SEED_BASE, SELECT_SEED_BASE};
-pub use evaluation::{evaluate, evaluate_split, play_episode, PlayedEpisode};
-pub use side_env::SideEnv;
-pub use make_env::{make_env, make_env_on};
+pub use evaluation::evaluate;
+pub use make_env::make_env;
 pub use train::{agent_config, step_and_update, train, EpisodeRow, EvalRow, RlState, RunConfig, TrainOutcome, BestPolicy, EvalStarts};

@@ -176,9 +176,9 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     run.create(&run_cfg)?;
     let agent_cfg = agent_config(cfg, &env, seed, kind);
     // The second environment, where the policy can act on another thread
-    // (the dense learner's): built before the reseed below, so that the
-    // learner's weights are drawn as in a run without it.
-    let side = (cfg.overlap && agent_cfg.pixels.is_none() && agent_cfg.learner == LearnerKind::Dense)
+    // (the dense learner's; none for a finished run): built before the
+    // reseed below, so that the learner's weights are drawn as without it.
+    let side = (cfg.overlap && !state.finished && agent_cfg.pixels.is_none() && agent_cfg.learner == LearnerKind::Dense)
         .then(|| -> Result<SideEnv> { SideEnv::spawn(cfg.clone(), device(kind, seed)?) })
         .transpose()?;
     let dev = device(kind, seed)?;
