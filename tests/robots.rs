@@ -154,6 +154,36 @@ fn ur5_pressing_on_the_mug_does_not_wind_up_or_sink_it() {
     assert!(up > 0.01, "one step up after 15 blocked steps down rose {up:.4} m");
 }
 
+/// A grasp is both pads pressing on the mug from either side. Closed
+/// fingers pressed on the mug's top touch it with both pads, and used to
+/// count as a grasp: the quickstart's UR5 policy was paid the sub-goal for
+/// that (the tool 5-7 cm above the mug's centre, the gripper closed) and
+/// learned to press on the top and drag the mug over.
+#[test]
+fn ur5_grasps_with_the_pads_either_side_not_on_the_top() {
+    use genflow::env::Env;
+    let mut env = Env::new("pick-n-place", genflow::robots::RobotKind::Ur5).unwrap();
+    let mug_body = env.task().object_bodies()[0];
+    env.reset(3).unwrap();
+    let mug = env.world().body_pos(mug_body);
+    // Closed above the mug, then down onto its top.
+    drive_tool_with_gripper(&mut env, [mug[0], mug[1], 0.2], 25, 1.0);
+    drive_tool_with_gripper(&mut env, [mug[0], mug[1], 0.03], 12, 1.0);
+    let tool_z = env.robot().ee_pose(env.world()).position.z;
+    assert!(tool_z > mug[2] + 0.04, "the closed fingers rest on the top (tool at z {tool_z:.3})");
+    assert!(env.robot().touched_bodies(env.world()).contains(&mug_body), "the pads touch the mug's top");
+    assert!(!env.robot().is_grasping(env.world(), mug_body), "pads on the top are not a grasp");
+    // Open above the mug, down to its middle, close, lift.
+    env.reset(3).unwrap();
+    drive_tool_toward(&mut env, [mug[0], mug[1], 0.2], 25);
+    drive_tool_toward(&mut env, [mug[0], mug[1], mug[2] + 0.01], 12);
+    drive_tool_with_gripper(&mut env, [mug[0], mug[1], mug[2] + 0.01], 4, 1.0);
+    assert!(env.robot().is_grasping(env.world(), mug_body), "pads either side of the mug grasp it");
+    drive_tool_with_gripper(&mut env, [mug[0], mug[1], 0.2], 8, 1.0);
+    let lifted = env.world().body_pos(mug_body)[2];
+    assert!(lifted > mug[2] + 0.08 && env.robot().is_grasping(env.world(), mug_body), "the grasp lifts the mug to z {lifted:.3}");
+}
+
 /// The tool floor keeps the fingertips off the table however hard the
 /// policy pushes down.
 #[test]
@@ -245,10 +275,15 @@ fn ur5_stops_at_the_edge_of_its_reach() {
 /// `steps` UR5 actions that move the tool straight toward `goal` (at most
 /// 3 cm per step, rotation held, gripper open); the lowest tool height seen.
 fn drive_tool_toward(env: &mut genflow::env::Env, goal: [f64; 3], steps: usize) -> f64 {
+    drive_tool_with_gripper(env, goal, steps, -1.0)
+}
+
+/// The same with the gripper command `grip` (-1 open, 1 close).
+fn drive_tool_with_gripper(env: &mut genflow::env::Env, goal: [f64; 3], steps: usize, grip: f64) -> f64 {
     let mut lowest = f64::INFINITY;
     for _ in 0..steps {
         let ee = env.robot().ee_pose(env.world()).position;
-        let a: Vec<f64> = (0..3).map(|k| ((goal[k] - ee[k]) / 0.03).clamp(-1.0, 1.0)).chain([0.0, 0.0, 0.0, -1.0]).collect();
+        let a: Vec<f64> = (0..3).map(|k| ((goal[k] - ee[k]) / 0.03).clamp(-1.0, 1.0)).chain([0.0, 0.0, 0.0, grip]).collect();
         env.step(&a).unwrap();
         lowest = lowest.min(env.robot().ee_pose(env.world()).position.z);
     }

@@ -40,6 +40,9 @@ const WORKSPACE_HIGH: [f64; 3] = [0.95, 0.55, 0.6];
 const MAX_LEAD: f64 = 0.01;
 /// The same bound for the orientation, radians.
 const MAX_LEAD_ROTATION: f64 = 0.1;
+/// A finger grips where the contact normal is within 45 degrees of the
+/// closing axis (cos 45 degrees).
+const GRIP_NORMAL_COS: f64 = std::f64::consts::FRAC_1_SQRT_2;
 
 /// Tool orientation at a task's start: pointing down (tcp z = world -z)
 /// with the fingers opening along world x, so that they close across a
@@ -130,23 +133,31 @@ impl Ur5 {
         if self.close { self.gripper_range[1] } else { self.gripper_range[0] }
     }
 
-    fn finger_contacts(&self, world: &World, body: usize) -> [bool; 2] {
-        let mut hit = [false; 2];
+    /// Which fingers press on the body with their inner side: a contact whose
+    /// normal, from the finger toward the body, points across the gap toward
+    /// the other finger (within 45 degrees of the closing axis). A finger
+    /// resting on the body's top, or pushing it with its back, is not one.
+    fn finger_grips(&self, world: &World, body: usize) -> [bool; 2] {
+        let m = world.site_mat(self.tcp);
+        // Row-major: column 1 is the tcp's y axis, the fingers' opening axis.
+        let opening = Vector3::new(m[1], m[4], m[7]);
+        // The left finger opens along +y, so it presses along -y.
+        let inward = [-opening, opening];
+        let mut grip = [false; 2];
         for c in world.contacts() {
-            let (g1, g2) = (c.geom[0], c.geom[1]);
-            for (a, b) in [(g1, g2), (g2, g1)] {
+            let normal = Vector3::new(c.frame[0], c.frame[1], c.frame[2]);
+            // MuJoCo's contact normal points from geom[0] to geom[1].
+            for (a, b, toward_b) in [(c.geom[0], c.geom[1], normal), (c.geom[1], c.geom[0], -normal)] {
                 if a < 0 || b < 0 || !self.pads.contains(&(a as usize)) || world.geom_body(b as usize) != body {
                     continue;
                 }
                 let finger = world.geom_body(a as usize);
-                if finger == self.fingers[0] {
-                    hit[0] = true;
-                } else if finger == self.fingers[1] {
-                    hit[1] = true;
+                if let Some(i) = self.fingers.iter().position(|&f| f == finger) {
+                    grip[i] |= toward_b.dot(&inward[i]) > GRIP_NORMAL_COS;
                 }
             }
         }
-        hit
+        grip
     }
 }
 
@@ -276,9 +287,13 @@ impl Robot for Ur5 {
         world.bodies_touching(&self.bodies)
     }
 
-    /// Both fingers touch the body while the gripper is closing.
+    /// Both fingers press on the body from either side while the gripper is
+    /// closing. Touching alone is not enough: closed fingers pressed on the
+    /// mug's top touch it with both pads, and a learner paid for that as a
+    /// grasp (the sub-goal, latched for the rest of the episode) learned to
+    /// press on the top and drag the mug over instead of grasping it.
     fn is_grasping(&self, world: &World, body: usize) -> bool {
-        self.close && self.finger_contacts(world, body) == [true, true]
+        self.close && self.finger_grips(world, body) == [true, true]
     }
 
     fn bodies(&self) -> &[usize] {
