@@ -122,6 +122,7 @@ rl:
   checkpoint_every: 10000
   select: best             # eval uses the policy of the best training evaluation (its own starts), not the last
   action_scale: 1.0        # the policy's translation times this (below 1: less per decision; 1: the robot's own scale)
+  height_target: null      # [low, high] m: the policy's third number names a tool height (genflow's departure; null: the paper's displacement)
   demo_resets: 0.0         # share of training episodes started partway through the scripted expert's rollout (0: the paper's resets)
   demo_curriculum: uniform # uniform | frontier: demo-reset shares drawn mostly where the policy succeeds about half the time
   tool_offset: false       # obs flow: also the tool's offset from the first frame's 3-D keypoint centroid (decimetres)

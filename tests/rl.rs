@@ -142,6 +142,38 @@ fn the_phase_reward_follows_an_expert_through_its_phases() {
     }
 }
 
+#[test]
+fn a_height_target_moves_the_tool_to_the_named_height_and_holds_it() {
+    // rl.height_target: the policy's third number names a tool height; a
+    // decision moves the tool toward it at the robot's speed, then holds.
+    let mut c = task_dense_config(RobotKind::Ur5);
+    c.action_space = ActionSpace::Position;
+    c.action_repeat = 3;
+    c.height_target = Some([0.05, 0.20]);
+    let mut env = FlowEnv::new(&c, None).unwrap();
+    env.reset(3, 0).unwrap();
+    let tool = |env: &FlowEnv| -> [f64; 3] { env.env.robot().ee_pose(env.env.world()).position.into() };
+    let start = tool(&env);
+    // 0.5 names 0.05 + 0.75 * 0.15 = 0.1625 m.
+    for (a, height) in [(0.5f32, 0.1625), (-1.0, 0.05), (1.0, 0.20), (1.0, 0.20)] {
+        let mut reached = false;
+        for _ in 0..4 {
+            env.step(&[0.0, 0.0, a, -1.0]).unwrap();
+            reached |= (tool(&env)[2] - height).abs() < 0.005;
+        }
+        let now = tool(&env);
+        assert!(reached && (now[2] - height).abs() < 0.005, "a = {a}: the tool at z = {:.4}, the named height {height}", now[2]);
+        assert!((now[0] - start[0]).hypot(now[1] - start[1]) < 0.01, "no horizontal drift: {now:?} from {start:?}");
+    }
+    // Without it, the same number is a displacement: -1 keeps going down.
+    c.height_target = None;
+    let mut env = FlowEnv::new(&c, None).unwrap();
+    env.reset(3, 0).unwrap();
+    let z0 = tool(&env)[2];
+    env.step(&[0.0, 0.0, -1.0, -1.0]).unwrap();
+    assert!(z0 - tool(&env)[2] > 0.05, "a displacement of -1 for 3 steps moves the tool down about 9 cm");
+}
+
 /// The decision at which the scripted expert first completes pick-n-place
 /// on the sphere (task-dense, no flow), and whether the mug was out of the
 /// hand then.

@@ -266,6 +266,17 @@ pub struct RlConfig {
     /// step at 1, so 9 cm per decision with an action repeat of 3).
     #[serde(default = "one")]
     pub action_scale: f64,
+    /// The policy's third number as a tool height instead of a vertical
+    /// displacement: `[low, high]` metres, -1 naming `low` and 1 `high`; each
+    /// environment step moves the tool toward that height at the robot's
+    /// own speed. genflow's departure from the paper's displacement action,
+    /// off (null) by default: with displacements a policy that holds its
+    /// tool at the floor has its vertical mean saturated at -1, and
+    /// exploration noise below 1 never commands it up, so the lift after a
+    /// grasp at the table is never tried; a height target makes every
+    /// sample above -1 a lift (docs/design/rl.md).
+    #[serde(default)]
+    pub height_target: Option<[f64; 2]>,
     /// `obs: flow` also gets the tool's offset from the first frame's 3-D
     /// keypoint centroid, in decimetres (genflow's addition; both are in
     /// the paper's observation already, this only spells out their
@@ -382,6 +393,11 @@ impl RlConfig {
         }
         if !(self.action_scale > 0.0 && self.action_scale <= 1.0) {
             bail!("rl.action_scale: expected a number in (0, 1], got {}", self.action_scale);
+        }
+        if let Some([low, high]) = self.height_target {
+            if !(low.is_finite() && high.is_finite() && low < high) {
+                bail!("rl.height_target: expected [low, high] metres with low < high, got [{low}, {high}]");
+            }
         }
         if !(0.0..=1.0).contains(&self.demo_resets) {
             bail!("rl.demo_resets: expected a share in [0, 1], got {}", self.demo_resets);

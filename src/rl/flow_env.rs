@@ -24,6 +24,7 @@ use super::reward::{r_delta, reward, DeltaFlow, RewardTerms};
 use crate::diffusion::FlowGenerator;
 use crate::env::Env;
 use crate::flow::positions;
+use crate::robots::EeCommand;
 use crate::sim::{Camera, Renderer};
 use crate::tasks::{ExpertNoise, Phase};
 use crate::tracker::{LearnedTracker, Observation, OracleTracker, PointTracker, TrackerKind};
@@ -138,6 +139,12 @@ pub struct FlowEnv {
 }
 
 /// The task's env, rendering and projecting through `rl.camera` when set.
+/// The tool height (m) that the policy's vertical number `a` in [-1, 1]
+/// names with `rl.height_target: [low, high]`.
+fn target_height([low, high]: [f64; 2], a: f64) -> f64 {
+    low + (a.clamp(-1.0, 1.0) + 1.0) / 2.0 * (high - low)
+}
+
 fn task_env(cfg: &RlConfig) -> Result<Env> {
     let mut env = Env::new(&cfg.task, cfg.robot)?;
     if let Some(name) = &cfg.camera {
@@ -502,7 +509,8 @@ impl FlowEnv {
     fn full_action(&self, action: &[f32]) -> Vec<f64> {
         let mut a: Vec<f64> = action.iter().map(|&v| v as f64).collect();
         // Every robot's action starts with the translation (dx, dy, dz).
-        for v in a.iter_mut().take(3) {
+        let scaled = if self.cfg.height_target.is_some() { 2 } else { 3 };
+        for v in a.iter_mut().take(scaled) {
             *v *= self.cfg.action_scale;
         }
         let full = self.env.robot().action_dim();
@@ -511,6 +519,14 @@ impl FlowEnv {
         } else {
             a
         }
+    }
+
+    /// The robot's vertical action that moves the tool toward `height` (m)
+    /// in this environment step, as far as one step's bound allows.
+    fn toward_height(&self, height: f64) -> f64 {
+        let robot = self.env.robot();
+        let dz = height - robot.ee_pose(self.env.world()).position[2];
+        robot.action_for(&EeCommand { translation: [0.0, 0.0, dz], rotation: [0.0; 3], close: false })[2]
     }
 
     /// Applies `action` for `action_repeat` environment steps.
@@ -525,7 +541,7 @@ impl FlowEnv {
         if action.len() != self.action_dim {
             bail!("an action of {} numbers, the policy's action has {}", action.len(), self.action_dim);
         }
-        let full = self.full_action(action);
+        let mut full = self.full_action(action);
         self.note_grip(&full);
         let mut terms = RewardTerms::default();
         let mut success = false;
@@ -535,6 +551,9 @@ impl FlowEnv {
         for k in 0..self.cfg.action_repeat {
             if self.steps >= self.cfg.episode_steps {
                 break;
+            }
+            if let Some(height) = self.cfg.height_target.map(|range| target_height(range, action[2] as f64)) {
+                full[2] = self.toward_height(height);
             }
             let info = self.env.step(&full)?;
             after(&mut self.env, &full, &info)?;
