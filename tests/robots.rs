@@ -184,6 +184,33 @@ fn ur5_grasps_with_the_pads_either_side_not_on_the_top() {
     assert!(lifted > mug[2] + 0.08 && env.robot().is_grasping(env.world(), mug_body), "the grasp lifts the mug to z {lifted:.3}");
 }
 
+/// A mug grasped with the tool at its floor stays a grasp at every step of a
+/// full-speed lift. MuJoCo's box-cylinder contacts now and then come back
+/// with the normal reversed; a test that read the normal's sign failed for
+/// a step in mid-air on starts 3 and 5.
+#[test]
+fn ur5_grasp_holds_through_a_fast_lift() {
+    use genflow::env::Env;
+    let mut env = Env::new("pick-n-place", genflow::robots::RobotKind::Ur5).unwrap();
+    let mug_body = env.task().object_bodies()[0];
+    for seed in [3, 4, 5, 6] {
+        env.reset(seed).unwrap();
+        let mug = env.world().body_pos(mug_body);
+        drive_tool_toward(&mut env, [mug[0], mug[1], 0.2], 25);
+        // Down as a saturated policy goes: to the floor, still pushing.
+        drive_tool_toward(&mut env, [mug[0], mug[1], 0.0], 12);
+        drive_tool_with_gripper(&mut env, [mug[0], mug[1], 0.0], 4, 1.0);
+        assert!(env.robot().is_grasping(env.world(), mug_body), "start {seed}: the pads close on the mug");
+        for step in 0..6 {
+            let tool = env.robot().ee_pose(env.world()).position;
+            drive_tool_with_gripper(&mut env, [tool.x, tool.y, tool.z + 0.03], 1, 1.0);
+            let z = env.world().body_pos(mug_body)[2];
+            assert!(env.robot().is_grasping(env.world(), mug_body), "start {seed}, lift step {step}: the mug at z {z:.3} is held but not a grasp");
+        }
+        assert!(env.world().body_pos(mug_body)[2] > mug[2] + 0.15, "start {seed}: the mug rose with the tool");
+    }
+}
+
 /// The tool floor keeps the fingertips off the table however hard the
 /// policy pushes down.
 #[test]

@@ -43,6 +43,15 @@ const MAX_LEAD_ROTATION: f64 = 0.1;
 /// A finger grips where the contact normal is within 45 degrees of the
 /// closing axis (cos 45 degrees).
 const GRIP_NORMAL_COS: f64 = std::f64::consts::FRAC_1_SQRT_2;
+/// A finger grips a body if it pressed on it at the end of any of the last
+/// this many waypoints of the control period (20 ms each), or does now: a
+/// held mug's pad contacts sit at zero depth and now and then drop out of
+/// MuJoCo's contact list for an instant, which an instantaneous test read
+/// as a lost grasp in mid-air (`ur5_grasp_holds_through_a_fast_lift`).
+const GRIP_WINDOW: usize = 3;
+/// How far past its pad face (m) a finger's contact may lie and still be on
+/// the inner side (the pads are 8 mm thick).
+const GRIP_FACE_TOLERANCE: f64 = 0.002;
 
 /// Tool orientation at a task's start: pointing down (tcp z = world -z)
 /// with the fingers opening along world x, so that they close across a
@@ -68,6 +77,9 @@ pub struct Ur5 {
     target: Pose,
     q_target: Vec<f64>,
     close: bool,
+    /// The bodies each finger pressed on at the ends of the last control
+    /// period's final waypoints (see `GRIP_WINDOW`).
+    recent_grips: [Vec<usize>; 2],
 }
 
 impl Ur5 {
@@ -113,6 +125,7 @@ impl Ur5 {
             target: Pose { position: Vector3::zeros(), rotation: UnitQuaternion::identity() },
             q_target: HOME.to_vec(),
             close: false,
+            recent_grips: [Vec::new(), Vec::new()],
         })
     }
 
@@ -134,30 +147,41 @@ impl Ur5 {
     }
 
     /// Which fingers press on the body with their inner side: a contact whose
-    /// normal, from the finger toward the body, points across the gap toward
-    /// the other finger (within 45 degrees of the closing axis). A finger
-    /// resting on the body's top, or pushing it with its back, is not one.
-    fn finger_grips(&self, world: &World, body: usize) -> [bool; 2] {
+    /// normal lies along the closing axis (within 45 degrees) at a point
+    /// inside the gap (no farther from the tool centre along that axis than
+    /// the finger's pad face). A finger resting on the body's top (normal
+    /// vertical), or pushing it with its back (point outside the gap), is
+    /// not one. The normal's sign is not used: on near-zero-depth
+    /// box-cylinder contacts MuJoCo's collider now and then returns it
+    /// reversed, which made a mug held through a lift fail the test for a step.
+    /// For each finger, the bodies it presses on now.
+    fn gripped_bodies(&self, world: &World) -> [Vec<usize>; 2] {
         let m = world.site_mat(self.tcp);
         // Row-major: column 1 is the tcp's y axis, the fingers' opening axis.
         let opening = Vector3::new(m[1], m[4], m[7]);
-        // The left finger opens along +y, so it presses along -y.
-        let inward = [-opening, opening];
-        let mut grip = [false; 2];
+        let tcp = Vector3::from(world.site_pos(self.tcp));
+        let q = world.data().qpos();
+        // The left finger opens along +y, the right along -y; qpos is each
+        // pad face's distance from the tcp.
+        let face = [q[self.finger_qpos[0]].abs(), q[self.finger_qpos[1]].abs()];
+        let side = [1.0, -1.0];
+        let mut grips = [Vec::new(), Vec::new()];
         for c in world.contacts() {
             let normal = Vector3::new(c.frame[0], c.frame[1], c.frame[2]);
-            // MuJoCo's contact normal points from geom[0] to geom[1].
-            for (a, b, toward_b) in [(c.geom[0], c.geom[1], normal), (c.geom[1], c.geom[0], -normal)] {
-                if a < 0 || b < 0 || !self.pads.contains(&(a as usize)) || world.geom_body(b as usize) != body {
+            let along = (Vector3::new(c.pos[0], c.pos[1], c.pos[2]) - tcp).dot(&opening);
+            for (a, b) in [(c.geom[0], c.geom[1]), (c.geom[1], c.geom[0])] {
+                if a < 0 || b < 0 || !self.pads.contains(&(a as usize)) {
                     continue;
                 }
                 let finger = world.geom_body(a as usize);
                 if let Some(i) = self.fingers.iter().position(|&f| f == finger) {
-                    grip[i] |= toward_b.dot(&inward[i]) > GRIP_NORMAL_COS;
+                    if normal.dot(&opening).abs() > GRIP_NORMAL_COS && side[i] * along <= face[i] + GRIP_FACE_TOLERANCE {
+                        grips[i].push(world.geom_body(b as usize));
+                    }
                 }
             }
         }
-        grip
+        grips
     }
 }
 
@@ -194,6 +218,7 @@ impl Robot for Ur5 {
 
     fn reset(&mut self, world: &mut World, ee_start: Option<[f64; 3]>) -> Result<(), SimError> {
         self.close = false;
+        self.recent_grips = [Vec::new(), Vec::new()];
         self.set_joints(world, &HOME);
         let mut q = HOME.to_vec();
         let mut pose = self.ik.forward(world, &HOME);
@@ -231,6 +256,7 @@ impl Robot for Ur5 {
         let substeps = (CONTROL_PERIOD / world.timestep()).round().max(1.0) as usize;
         let per_waypoint = (substeps / WAYPOINTS).max(1);
         let mut done = 0;
+        let mut recent_grips = [Vec::new(), Vec::new()];
         for k in 1..=WAYPOINTS {
             let f = k as f64 / WAYPOINTS as f64;
             let waypoint = Pose {
@@ -251,7 +277,13 @@ impl Robot for Ur5 {
             let n = if k == WAYPOINTS { substeps - done } else { per_waypoint };
             world.step(n)?;
             done += n;
+            if k + GRIP_WINDOW > WAYPOINTS {
+                for (recent, now) in recent_grips.iter_mut().zip(self.gripped_bodies(world)) {
+                    recent.extend(now);
+                }
+            }
         }
+        self.recent_grips = recent_grips;
         // Where IK could not follow (limits, singularities), keep the command
         // where the joint targets actually put the tool, so it cannot run away.
         self.target = self.ik.forward(world, &self.q_target);
@@ -293,7 +325,8 @@ impl Robot for Ur5 {
     /// grasp (the sub-goal, latched for the rest of the episode) learned to
     /// press on the top and drag the mug over instead of grasping it.
     fn is_grasping(&self, world: &World, body: usize) -> bool {
-        self.close && self.finger_grips(world, body) == [true, true]
+        let now = self.gripped_bodies(world);
+        self.close && (0..2).all(|i| now[i].contains(&body) || self.recent_grips[i].contains(&body))
     }
 
     fn bodies(&self) -> &[usize] {
