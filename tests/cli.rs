@@ -304,6 +304,8 @@ fn set_overrides_any_config_key_by_path() {
     assert!(err.contains("rl.frames=abc") && err.contains("expected usize"), "{err}");
     let err = fails(&["envs", "check", "--episodes", "1", "--set", "rl.frames=0"]);
     assert!(err.contains("rl.frames") && err.contains("at least 1"), "validated after the override: {err}");
+    let err = fails(&["envs", "check", "--episodes", "1", "--set", "rl.height_target=[0.2,0.1]"]);
+    assert!(err.contains("rl.height_target") && err.contains("low < high"), "{err}");
     let err = fails(&["envs", "check", "--episodes", "1", "--set", "rl.frames"]);
     assert!(err.contains("key.path=value"), "{err}");
 }

@@ -394,10 +394,10 @@ impl RlConfig {
         if !(self.action_scale > 0.0 && self.action_scale <= 1.0) {
             bail!("rl.action_scale: expected a number in (0, 1], got {}", self.action_scale);
         }
-        if let Some([low, high]) = self.height_target {
-            if !(low.is_finite() && high.is_finite() && low < high) {
-                bail!("rl.height_target: expected [low, high] metres with low < high, got [{low}, {high}]");
-            }
+        if let Some([low, high]) = self.height_target
+            && !(low.is_finite() && high.is_finite() && low < high)
+        {
+            bail!("rl.height_target: expected [low, high] metres with low < high, got [{low}, {high}]");
         }
         if !(0.0..=1.0).contains(&self.demo_resets) {
             bail!("rl.demo_resets: expected a share in [0, 1], got {}", self.demo_resets);

@@ -174,10 +174,11 @@ impl Ur5 {
                     continue;
                 }
                 let finger = world.geom_body(a as usize);
-                if let Some(i) = self.fingers.iter().position(|&f| f == finger) {
-                    if normal.dot(&opening).abs() > GRIP_NORMAL_COS && side[i] * along <= face[i] + GRIP_FACE_TOLERANCE {
-                        grips[i].push(world.geom_body(b as usize));
-                    }
+                if let Some(i) = self.fingers.iter().position(|&f| f == finger)
+                    && normal.dot(&opening).abs() > GRIP_NORMAL_COS
+                    && side[i] * along <= face[i] + GRIP_FACE_TOLERANCE
+                {
+                    grips[i].push(world.geom_body(b as usize));
                 }
             }
         }
