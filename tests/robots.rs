@@ -185,9 +185,10 @@ fn ur5_grasps_with_the_pads_either_side_not_on_the_top() {
 }
 
 /// A mug grasped with the tool at its floor stays a grasp at every step of a
-/// full-speed lift. MuJoCo's box-cylinder contacts now and then come back
-/// with the normal reversed; a test that read the normal's sign failed for
-/// a step in mid-air on starts 3 and 5.
+/// full-speed lift. A held mug's zero-depth pad contacts now and then drop
+/// out of MuJoCo's contact list or come back with the normal reversed; a
+/// test judged at one instant and on the normal's sign failed for a step in
+/// mid-air on starts 3, 4 and 5.
 #[test]
 fn ur5_grasp_holds_through_a_fast_lift() {
     use genflow::env::Env;

@@ -138,13 +138,13 @@ pub struct FlowEnv {
     grip_command: f32,
 }
 
-/// The task's env, rendering and projecting through `rl.camera` when set.
 /// The tool height (m) that the policy's vertical number `a` in [-1, 1]
 /// names with `rl.height_target: [low, high]`.
 fn target_height([low, high]: [f64; 2], a: f64) -> f64 {
     low + (a.clamp(-1.0, 1.0) + 1.0) / 2.0 * (high - low)
 }
 
+/// The task's env, rendering and projecting through `rl.camera` when set.
 fn task_env(cfg: &RlConfig) -> Result<Env> {
     let mut env = Env::new(&cfg.task, cfg.robot)?;
     if let Some(name) = &cfg.camera {
@@ -542,6 +542,7 @@ impl FlowEnv {
             bail!("an action of {} numbers, the policy's action has {}", action.len(), self.action_dim);
         }
         let mut full = self.full_action(action);
+        let height = self.cfg.height_target.map(|range| target_height(range, action[2] as f64));
         self.note_grip(&full);
         let mut terms = RewardTerms::default();
         let mut success = false;
@@ -552,7 +553,8 @@ impl FlowEnv {
             if self.steps >= self.cfg.episode_steps {
                 break;
             }
-            if let Some(height) = self.cfg.height_target.map(|range| target_height(range, action[2] as f64)) {
+            // The height is the decision's; the step toward it is each step's.
+            if let Some(height) = height {
                 full[2] = self.toward_height(height);
             }
             let info = self.env.step(&full)?;

@@ -146,15 +146,14 @@ impl Ur5 {
         if self.close { self.gripper_range[1] } else { self.gripper_range[0] }
     }
 
-    /// Which fingers press on the body with their inner side: a contact whose
-    /// normal lies along the closing axis (within 45 degrees) at a point
-    /// inside the gap (no farther from the tool centre along that axis than
-    /// the finger's pad face). A finger resting on the body's top (normal
-    /// vertical), or pushing it with its back (point outside the gap), is
-    /// not one. The normal's sign is not used: on near-zero-depth
+    /// For each finger, the bodies it presses on now with its inner side: a
+    /// contact whose normal lies along the closing axis (within 45 degrees)
+    /// at a point inside the gap (no farther from the tool centre along that
+    /// axis than the finger's pad face). A finger resting on a body's top
+    /// (normal vertical), or pushing it with its back (point outside the
+    /// gap), is not one. The normal's sign is not used: on near-zero-depth
     /// box-cylinder contacts MuJoCo's collider now and then returns it
     /// reversed, which made a mug held through a lift fail the test for a step.
-    /// For each finger, the bodies it presses on now.
     fn gripped_bodies(&self, world: &World) -> [Vec<usize>; 2] {
         let m = world.site_mat(self.tcp);
         // Row-major: column 1 is the tcp's y axis, the fingers' opening axis.
@@ -326,8 +325,11 @@ impl Robot for Ur5 {
     /// grasp (the sub-goal, latched for the rest of the episode) learned to
     /// press on the top and drag the mug over instead of grasping it.
     fn is_grasping(&self, world: &World, body: usize) -> bool {
+        if !self.close {
+            return false;
+        }
         let now = self.gripped_bodies(world);
-        self.close && (0..2).all(|i| now[i].contains(&body) || self.recent_grips[i].contains(&body))
+        (0..2).all(|i| now[i].contains(&body) || self.recent_grips[i].contains(&body))
     }
 
     fn bodies(&self) -> &[usize] {
