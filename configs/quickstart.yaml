@@ -125,6 +125,8 @@ rl:
   height_target: null      # [low, high] m: the policy's third number names a tool height (genflow's departure; null: the paper's displacement)
   demo_resets: 0.0         # share of training episodes started partway through the scripted expert's rollout (0: the paper's resets)
   demo_curriculum: uniform # uniform | frontier: demo-reset shares drawn mostly where the policy succeeds about half the time
+  demo_episodes: 0         # scripted-expert episodes kept in the replay all run (genflow's departure; 0: the paper's, none)
+  demo_batch: 0.5          # share of each batch drawn from them (RLPD's symmetric sampling)
   tool_offset: false       # obs flow: also the tool's offset from the first frame's 3-D keypoint centroid (decimetres)
   require_release: false   # true: complete only once the gripper has let go too (pick-n-place; the task's own test, TASKS.md's and Im2Flow2Act's, looks at the mug only)
   end_on_failure: false    # true: an episode ends when its task has failed (pick-n-place: the mug knocked over), a terminal state; genflow's addition, the paper runs every episode to its time limit

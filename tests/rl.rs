@@ -174,6 +174,47 @@ fn a_height_target_moves_the_tool_to_the_named_height_and_holds_it() {
     assert!(z0 - tool(&env)[2] > 0.05, "a displacement of -1 for 3 steps moves the tool down about 9 cm");
 }
 
+#[test]
+fn the_experts_decisions_replay_as_policy_actions() {
+    // rl.demo_episodes: the expert acts at every step of a decision and the
+    // decision is stored as one policy action (its mean translation, its
+    // last gripper command). Played back through the policy's own path,
+    // those actions must do what the expert did: complete the task.
+    let mut c = task_dense_config(RobotKind::Ur5);
+    c.action_space = ActionSpace::Position;
+    c.action_repeat = 3;
+    c.episode_steps = 99;
+    let mut env = FlowEnv::new(&c, None).unwrap();
+    let (mut labels, mut rewards, mut expert_success) = (Vec::new(), Vec::new(), false);
+    env.reset(3, 0).unwrap();
+    let mut expert = env.expert(3);
+    loop {
+        let (a, out) = env.expert_decision(expert.as_mut()).unwrap();
+        assert_eq!(a.len(), 4);
+        assert!(a[..3].iter().all(|v| (-1.0..=1.0).contains(v)) && a[3].abs() == 1.0, "{a:?}");
+        expert_success |= out.success;
+        labels.push(a);
+        rewards.push(out.terms.total);
+        if out.done {
+            break;
+        }
+    }
+    assert!(expert_success, "the expert completes pick-n-place from start 3");
+    assert_eq!(labels.len(), 33, "99 environment steps in decisions of 3");
+    assert!(labels.iter().any(|a| a[3] > 0.0) && labels.iter().any(|a| a[3] < 0.0), "the gripper opens and closes");
+    env.reset(3, 0).unwrap();
+    let mut replayed_success = false;
+    let mut replayed_return = 0.0;
+    for a in &labels {
+        let out = env.step(a).unwrap();
+        replayed_success |= out.success;
+        replayed_return += out.terms.total;
+    }
+    let expert_return: f64 = rewards.iter().sum();
+    assert!(replayed_success, "the stored actions complete the task too");
+    assert!(replayed_return > 0.8 * expert_return, "the stored actions earn about the expert's return: {replayed_return:.1} of {expert_return:.1}");
+}
+
 /// The decision at which the scripted expert first completes pick-n-place
 /// on the sphere (task-dense, no flow), and whether the mug was out of the
 /// hand then.
@@ -217,6 +258,15 @@ fn pipeline_runs_end_to_end_and_writes_a_report() {
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("Success rate:") && report.contains("over 2 evaluation episodes"), "{report}");
     assert!(report.contains("How the episodes ended: ") && report.contains("complete at the end"), "{report}");
+    // The report says plainly what the config changed from the paper's method.
+    let mut c = tiny();
+    c.rl.demo_episodes = 3;
+    let departures = c.rl.departures();
+    assert!(departures.len() == 1 && departures[0].contains("rl.demo_episodes: 3"), "{departures:?}");
+    match tiny().rl.departures().as_slice() {
+        [] => assert!(report.contains("no option away from its method"), "{report}"),
+        some => assert!(report.contains("Departures from the paper") && some.iter().all(|d| report.contains(d.as_str())), "{report}"),
+    }
     for f in ["dataset/manifest.json", "flow-model/denoiser.safetensors", "rl/actor.safetensors", "rl/replay.npz", "rl/success.png", "rl/rewards.png", "rl/eval.gif", "rl/train.csv", "rl/eval.csv"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
@@ -376,6 +426,26 @@ fn frontier_demo_resets_log_their_shares_and_repeat() {
         let n: usize = v[steps].parse().unwrap();
         assert!(n < 100 && (s > 0.2) <= (n > 0), "share {s} gave {n} expert steps");
     }
+}
+
+#[test]
+fn expert_episodes_in_the_replay_are_kept_and_repeat() {
+    // rl.demo_episodes: the expert's episodes go into the replay before
+    // training, are saved with it, and the same seed gives the same run.
+    let flow = flow_model().to_str().unwrap().to_string();
+    let dir = scratch("demo-replay");
+    let mut c = tiny();
+    c.rl.demo_episodes = 2;
+    c.rl.demo_batch = 0.25;
+    let cfg = write_config(&dir, &c);
+    let a = trains_the_same_twice(cfg.to_str().unwrap(), &flow, &dir);
+    // An .npz is a zip archive, whose headers name each array in plain bytes.
+    let npz = std::fs::read(a.join("replay.npz")).unwrap();
+    for name in ["demo_steps.npy", "demo_actions.npy", "demo_obs.npy"] {
+        assert!(npz.windows(name.len()).any(|w| w == name.as_bytes()), "replay.npz holds {name}");
+    }
+    let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("state.json")).unwrap()).unwrap();
+    assert_eq!(state["demo_frames"].as_u64(), Some(80), "two expert episodes of 40 environment steps");
 }
 
 #[test]
@@ -715,6 +785,18 @@ fn bad_rl_input_gets_clear_errors() {
     std::fs::write(&bad, serde_json::to_string(&t).unwrap()).unwrap();
     let out = genflow(&["train-rl", "--config", bad.to_str().unwrap(), "--out", o.to_str().unwrap()]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("rl.demo_resets"), "{}", String::from_utf8_lossy(&out.stderr));
+    // Expert episodes in the replay: a batch share out of range, or decisions the expert cannot label.
+    for (set, needle) in [(&["rl.demo_episodes=2", "rl.demo_batch=1.0"][..], "rl.demo_batch"), (&["rl.demo_episodes=2", "rl.height_target=[0.05,0.2]"][..], "rl.demo_episodes")] {
+        let target = dir.join("demo");
+        let mut args = vec!["train-rl", "--config", c, "--flow-checkpoint", &flow, "--out", target.to_str().unwrap()];
+        for kv in set {
+            args.extend(["--set", kv]);
+        }
+        let out = genflow(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(needle), "{set:?}: {err}");
+        assert!(!target.exists(), "a refused run wrote {}", target.display());
+    }
 }
 
 /// `rl.obs_norm: seed-frames` measures the seed frames' observations,

@@ -260,6 +260,18 @@ pub struct RlConfig {
     /// `curriculum.rs`).
     #[serde(default)]
     pub demo_curriculum: DemoCurriculum,
+    /// Episodes of the scripted expert (without noise, from the first
+    /// training starts) run before training and kept in the replay for the
+    /// whole run, beside the policy's own (genflow's departure, a
+    /// demonstration replay as in RLPD; the paper learns from its own
+    /// episodes only: 0). Their environment steps are not counted in
+    /// `frames`; the summary reports them.
+    #[serde(default)]
+    pub demo_episodes: usize,
+    /// The share of each update's batch drawn from the expert's episodes
+    /// (`demo_episodes`; RLPD's symmetric sampling is 0.5).
+    #[serde(default = "half")]
+    pub demo_batch: f64,
     /// The policy's translation (the action's first three numbers) is
     /// multiplied by this before it reaches the robot: below 1, a saturated
     /// action moves the tool less per decision (the UR5: 3 cm per environment
@@ -333,6 +345,10 @@ pub enum ObsNormKind {
     SeedFrames,
 }
 
+fn half() -> f64 {
+    0.5
+}
+
 fn one() -> f64 {
     1.0
 }
@@ -399,6 +415,15 @@ impl RlConfig {
         {
             bail!("rl.height_target: expected [low, high] metres with low < high, got [{low}, {high}]");
         }
+        if !(0.0..1.0).contains(&self.demo_batch) {
+            bail!("rl.demo_batch: expected a share of the batch in [0, 1), got {}", self.demo_batch);
+        }
+        if self.demo_episodes > 0 && self.tracker != TrackerKind::Oracle {
+            bail!("rl.demo_episodes: the expert's episodes are tracked by the oracle only; set rl.tracker: oracle or rl.demo_episodes: 0");
+        }
+        if self.demo_episodes > 0 && self.height_target.is_some() {
+            bail!("rl.demo_episodes: the expert's decisions have no policy action under rl.height_target; set one of them off");
+        }
         if !(0.0..=1.0).contains(&self.demo_resets) {
             bail!("rl.demo_resets: expected a share in [0, 1], got {}", self.demo_resets);
         }
@@ -414,6 +439,32 @@ impl RlConfig {
     /// Agent steps per episode.
     pub fn agent_steps(&self) -> usize {
         self.episode_steps.div_ceil(self.action_repeat)
+    }
+
+    /// The training options set away from the paper's method (each off by
+    /// default), one line each, for reports to say plainly: what the
+    /// learner got that the paper's did not.
+    pub fn departures(&self) -> Vec<String> {
+        let mut d = Vec::new();
+        if self.demo_episodes > 0 {
+            d.push(format!("`rl.demo_episodes: {}`: the scripted expert's episodes kept in the replay, {:.0}% of each batch (the paper learns from the policy's own episodes only)", self.demo_episodes, 100.0 * self.demo_batch));
+        }
+        if self.demo_resets > 0.0 {
+            d.push(format!("`rl.demo_resets: {}` ({:?}): training episodes started partway through the expert's rollout (the paper resets to the initial condition)", self.demo_resets, self.demo_curriculum));
+        }
+        if let Some([low, high]) = self.height_target {
+            d.push(format!("`rl.height_target: [{low}, {high}]`: the vertical action names a tool height (the paper's is a displacement)"));
+        }
+        if self.action_scale != 1.0 {
+            d.push(format!("`rl.action_scale: {}`: the translation scaled (the paper: the robot's own scale)", self.action_scale));
+        }
+        if self.tool_offset {
+            d.push("`rl.tool_offset`: the tool's offset from the object in the observation".into());
+        }
+        if self.end_on_failure {
+            d.push("`rl.end_on_failure`: an episode ends when the task has failed (the paper runs to the time limit)".into());
+        }
+        d
     }
 
     /// The exploration std at agent step `step`.

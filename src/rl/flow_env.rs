@@ -249,6 +249,11 @@ impl FlowEnv {
 
     /// Whether a reset to `seed` would make a generated flow: a start that
     /// comes back and has none yet.
+    /// The task's scripted expert (without noise) for the start `seed`.
+    pub fn expert(&self, seed: u64) -> Box<dyn crate::tasks::Expert> {
+        self.env.expert(ExpertNoise::NONE, seed)
+    }
+
     pub fn lacks_flow(&self, seed: u64) -> bool {
         self.generator.is_some() && self.comes_back(seed) && !self.cache.contains_key(&seed)
     }
@@ -543,7 +548,44 @@ impl FlowEnv {
         }
         let mut full = self.full_action(action);
         let height = self.cfg.height_target.map(|range| target_height(range, action[2] as f64));
-        self.note_grip(&full);
+        self.decide(&mut |me: &FlowEnv| {
+            // The height is the decision's; the step toward it is each step's.
+            if let Some(height) = height {
+                full[2] = me.toward_height(height);
+            }
+            full.clone()
+        }, after)
+    }
+
+    /// One decision of the scripted expert `expert` (`rl.demo_episodes`):
+    /// it acts at every environment step of the action repeat, as it does
+    /// alone, and the decision is recorded as the policy's action whose
+    /// repeat moves the tool as far (the mean of its translations, its last
+    /// gripper command; the translation clipped to the policy's bound).
+    pub fn expert_decision(&mut self, expert: &mut dyn crate::tasks::Expert) -> Result<(Vec<f32>, StepOut)> {
+        if self.cfg.height_target.is_some() {
+            bail!("rl.demo_episodes: the expert's decisions have no policy action under rl.height_target");
+        }
+        let mut applied: Vec<Vec<f64>> = Vec::new();
+        let out = self.decide(&mut |me: &FlowEnv| {
+            let a = me.env.expert_action(expert);
+            applied.push(a.clone());
+            a
+        }, &mut |_, _, _| Ok(()))?;
+        let full = self.env.robot().action_dim();
+        let n = applied.len().max(1) as f64;
+        let mean = |i: usize| applied.iter().map(|a| a[i]).sum::<f64>() / n;
+        let last_grip = applied.last().map_or(-1.0, |a| a[full - 1]);
+        let scale = self.cfg.action_scale;
+        let mut action: Vec<f32> = (0..self.action_dim - 1).map(|i| (mean(i) / if i < 3 { scale } else { 1.0 }).clamp(-1.0, 1.0) as f32).collect();
+        action.push(if last_grip > 0.0 { 1.0 } else { -1.0 });
+        Ok((action, out))
+    }
+
+    /// Runs one decision: `action_repeat` environment steps (fewer at the
+    /// time limit or a terminal state), each with the full robot action
+    /// `next` gives for the state then, the reward summed over them.
+    fn decide(&mut self, next: &mut dyn FnMut(&FlowEnv) -> Vec<f64>, after: &mut dyn FnMut(&mut Env, &[f64], &crate::env::StepInfo) -> Result<()>) -> Result<StepOut> {
         let mut terms = RewardTerms::default();
         let mut success = false;
         let mut terminal = false;
@@ -553,10 +595,8 @@ impl FlowEnv {
             if self.steps >= self.cfg.episode_steps {
                 break;
             }
-            // The height is the decision's; the step toward it is each step's.
-            if let Some(height) = height {
-                full[2] = self.toward_height(height);
-            }
+            let full = next(self);
+            self.note_grip(&full);
             let info = self.env.step(&full)?;
             after(&mut self.env, &full, &info)?;
             self.steps += 1;

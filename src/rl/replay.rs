@@ -3,7 +3,9 @@
 //! pixel observations compactly as u8. An episode that ends at the time
 //! limit bootstraps every n-step target from the observation it lands on;
 //! one that ends in a terminal state (`rl.end_on_failure`) does not
-//! bootstrap from its last observation.
+//! bootstrap from its last observation. Demonstrations (`rl.demo_episodes`)
+//! are a second store, never dropped, that a set share of each batch comes
+//! from.
 
 use anyhow::{bail, Result};
 use rand::Rng;
@@ -95,11 +97,38 @@ pub struct Replay {
     transitions: usize,
     /// Cumulative transitions, rebuilt after each change.
     offsets: Vec<usize>,
+    /// The demonstrations, kept whole beyond the capacity.
+    demos: Vec<Episode>,
+    demo_offsets: Vec<usize>,
+    demo_transitions: usize,
+    /// The share of a batch drawn from `demos` (while there are any).
+    demo_batch: f64,
 }
 
 impl Replay {
     pub fn new(obs_dim: usize, pixels: bool, action_dim: usize, capacity: usize) -> Self {
-        Self { obs_dim, pixels, action_dim, capacity, episodes: VecDeque::new(), transitions: 0, offsets: Vec::new() }
+        Self { obs_dim, pixels, action_dim, capacity, episodes: VecDeque::new(), transitions: 0, offsets: Vec::new(), demos: Vec::new(), demo_offsets: Vec::new(), demo_transitions: 0, demo_batch: 0.5 }
+    }
+
+    /// Sets the share of each batch drawn from the demonstrations.
+    pub fn with_demo_batch(mut self, share: f64) -> Self {
+        self.demo_batch = share;
+        self
+    }
+
+    /// Keeps `e` as a demonstration.
+    pub fn add_demo(&mut self, e: Episode) {
+        if e.steps == 0 {
+            return;
+        }
+        self.demo_offsets.push(self.demo_transitions);
+        self.demo_transitions += e.steps;
+        self.demos.push(e);
+    }
+
+    /// The demonstrations kept: episodes and transitions.
+    pub fn demos(&self) -> (usize, usize) {
+        (self.demos.len(), self.demo_transitions)
     }
 
     pub fn len(&self) -> usize {
@@ -139,23 +168,32 @@ impl Replay {
         }
     }
 
-    /// Every stored vector observation, oldest first (none for pixels).
+    /// Every stored vector observation, the demonstrations' first, then
+    /// the policy's episodes oldest first (none for pixels).
     pub fn vector_obs(&self) -> impl Iterator<Item = &[f32]> + '_ {
         let d = self.obs_dim.max(1);
-        self.episodes.iter().flat_map(move |e| e.obs_f32.chunks(d))
+        self.demos.iter().chain(self.episodes.iter()).flat_map(move |e| e.obs_f32.chunks(d))
     }
 
-    /// `size` transitions drawn uniformly, with n-step returns.
+    /// `size` transitions with n-step returns: the demonstrations' share
+    /// (rounded; none without demonstrations) first, drawn uniformly from
+    /// them, the rest uniformly from the policy's episodes.
     pub fn sample(&self, size: usize, nstep: usize, gamma: f64, rng: &mut ChaCha8Rng) -> Batch {
         assert!(self.transitions > 0, "sampling an empty replay buffer");
+        let from_demos = if self.demos.is_empty() { 0 } else { (self.demo_batch * size as f64).round() as usize };
         let (mut of, mut ou, mut nf, mut nu) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut action = Vec::with_capacity(size * self.action_dim);
         let (mut reward, mut discount) = (Vec::with_capacity(size), Vec::with_capacity(size));
-        for _ in 0..size {
-            let g = rng.random_range(0..self.transitions);
-            let i = self.offsets.partition_point(|&o| o <= g) - 1;
-            let e = &self.episodes[i];
-            let t = g - self.offsets[i];
+        for row in 0..size {
+            let (e, t) = if row < from_demos {
+                let g = rng.random_range(0..self.demo_transitions);
+                let i = self.demo_offsets.partition_point(|&o| o <= g) - 1;
+                (&self.demos[i], g - self.demo_offsets[i])
+            } else {
+                let g = rng.random_range(0..self.transitions);
+                let i = self.offsets.partition_point(|&o| o <= g) - 1;
+                (&self.episodes[i], g - self.offsets[i])
+            };
             let k = nstep.min(e.steps - t);
             let (mut r, mut disc) = (0.0, 1.0);
             for j in 0..k {
@@ -175,25 +213,42 @@ impl Replay {
         Batch { obs: wrap(of, ou), action, reward, discount, next_obs: wrap(nf, nu), size }
     }
 
-    /// Writes the buffer to `path` (.npz, atomically).
+    /// Writes the buffer to `path` (.npz, atomically): the policy's
+    /// episodes under `steps`, `actions`, `rewards`, `obs` (and `terminal`),
+    /// the demonstrations, when there are any, under the same names with
+    /// `demo_` before them.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let steps: Vec<i64> = self.episodes.iter().map(|e| e.steps as i64).collect();
-        let n_obs: usize = self.episodes.iter().map(|e| e.steps + 1).sum();
         let mut npz = Npz::new();
-        npz.i64("steps", &[steps.len()], steps)
-            .i64("dims", &[2], vec![self.obs_dim as i64, self.action_dim as i64])
-            .f32("actions", &[self.transitions, self.action_dim], self.episodes.iter().flat_map(|e| e.actions.iter().copied()).collect())
-            .f32("rewards", &[self.transitions], self.episodes.iter().flat_map(|e| e.rewards.iter().copied()).collect());
-        // Only when some episode has one, so runs without terminal states keep their bytes.
-        if self.episodes.iter().any(|e| e.terminal) {
-            npz.bool("terminal", &[self.episodes.len()], self.episodes.iter().map(|e| e.terminal).collect());
-        }
-        if self.pixels {
-            npz.u8("obs", &[n_obs, self.obs_dim], self.episodes.iter().flat_map(|e| e.obs_u8.iter().copied()).collect());
-        } else {
-            npz.f32("obs", &[n_obs, self.obs_dim], self.episodes.iter().flat_map(|e| e.obs_f32.iter().copied()).collect());
+        self.put(&mut npz, "", self.episodes.iter());
+        // Only when there are some, so that runs without keep their bytes.
+        if !self.demos.is_empty() {
+            self.put(&mut npz, "demo_", self.demos.iter());
         }
         npz.save(path)
+    }
+
+    fn put<'a>(&self, npz: &mut Npz, prefix: &str, episodes: impl Iterator<Item = &'a Episode> + Clone) {
+        let key = |k: &str| format!("{prefix}{k}");
+        let steps: Vec<i64> = episodes.clone().map(|e| e.steps as i64).collect();
+        let transitions = steps.iter().sum::<i64>() as usize;
+        let n_obs = transitions + steps.len();
+        let count = steps.len();
+        npz.i64(&key("steps"), &[count], steps);
+        // `dims` second, where files from before the demonstrations have it.
+        if prefix.is_empty() {
+            npz.i64("dims", &[2], vec![self.obs_dim as i64, self.action_dim as i64]);
+        }
+        npz.f32(&key("actions"), &[transitions, self.action_dim], episodes.clone().flat_map(|e| e.actions.iter().copied()).collect())
+            .f32(&key("rewards"), &[transitions], episodes.clone().flat_map(|e| e.rewards.iter().copied()).collect());
+        // Only when some episode has one, so runs without terminal states keep their bytes.
+        if episodes.clone().any(|e| e.terminal) {
+            npz.bool(&key("terminal"), &[count], episodes.clone().map(|e| e.terminal).collect());
+        }
+        if self.pixels {
+            npz.u8(&key("obs"), &[n_obs, self.obs_dim], episodes.flat_map(|e| e.obs_u8.iter().copied()).collect());
+        } else {
+            npz.f32(&key("obs"), &[n_obs, self.obs_dim], episodes.flat_map(|e| e.obs_f32.iter().copied()).collect());
+        }
     }
 
     /// Reads a buffer written by `save` into this (empty) one.
@@ -203,17 +258,31 @@ impl Replay {
         if dims != [self.obs_dim as f64, self.action_dim as f64] {
             bail!("{}: replay of observations {} and actions {}, this run has {} and {}", path.display(), dims[0], dims[1], self.obs_dim, self.action_dim);
         }
-        let steps: Vec<usize> = r.f64("steps")?.0.into_iter().map(|s| s as usize).collect();
+        for e in self.take(&mut r, "")? {
+            self.add(e);
+        }
+        if r.has("demo_steps") {
+            for e in self.take(&mut r, "demo_")? {
+                self.add_demo(e);
+            }
+        }
+        Ok(())
+    }
+
+    fn take(&self, r: &mut NpzReader, prefix: &str) -> Result<Vec<Episode>> {
+        let key = |k: &str| format!("{prefix}{k}");
+        let steps: Vec<usize> = r.f64(&key("steps"))?.0.into_iter().map(|s| s as usize).collect();
         let total: usize = steps.iter().sum();
-        let actions = r.f64_shaped("actions", &[total, self.action_dim])?;
-        let rewards = r.f64_shaped("rewards", &[total])?;
-        let obs = r.f64_shaped("obs", &[total + steps.len(), self.obs_dim])?;
-        let terminal: Vec<bool> = if r.has("terminal") {
-            r.f64_shaped("terminal", &[steps.len()])?.into_iter().map(|v| v != 0.0).collect()
+        let actions = r.f64_shaped(&key("actions"), &[total, self.action_dim])?;
+        let rewards = r.f64_shaped(&key("rewards"), &[total])?;
+        let obs = r.f64_shaped(&key("obs"), &[total + steps.len(), self.obs_dim])?;
+        let terminal: Vec<bool> = if r.has(&key("terminal")) {
+            r.f64_shaped(&key("terminal"), &[steps.len()])?.into_iter().map(|v| v != 0.0).collect()
         } else {
             vec![false; steps.len()]
         };
         let (mut a, mut o) = (0, 0);
+        let mut out = Vec::with_capacity(steps.len());
         for (s, terminal) in steps.into_iter().zip(terminal) {
             let d = self.obs_dim;
             let obs_slice = &obs[o * d..(o + s + 1) * d];
@@ -229,11 +298,11 @@ impl Replay {
             } else {
                 e.obs_f32 = obs_slice.iter().map(|&v| v as f32).collect();
             }
-            self.add(e);
+            out.push(e);
             a += s;
             o += s + 1;
         }
-        Ok(())
+        Ok(out)
     }
 }
 
@@ -321,5 +390,29 @@ mod tests {
         let mut wrong = Replay::new(2, false, 1, 10);
         let err = wrong.load(&path).unwrap_err().to_string();
         assert!(err.contains("replay.npz") && err.contains("observations"), "{err}");
+    }
+
+    #[test]
+    fn demonstrations_fill_their_share_of_each_batch_and_are_never_dropped() {
+        let mut r = Replay::new(1, false, 1, 8).with_demo_batch(0.25);
+        r.add_demo(episode(1000.0, 4));
+        for i in 0..4 {
+            r.add(episode(100.0 * i as f32, 4));
+        }
+        assert_eq!((r.episodes(), r.len(), r.demos()), (2, 8, (1, 4)), "the capacity drops the policy's episodes only");
+        let (_dir, _, back) = saved_and_loaded(&r, 8);
+        assert_eq!(back.demos(), (1, 4));
+        let back = back.with_demo_batch(0.25);
+        for replay in [&r, &back] {
+            let b = replay.sample(64, 3, 0.9, &mut ChaCha8Rng::seed_from_u64(5));
+            let Obs::Vector(o) = &b.obs else { panic!() };
+            let demo_rows: Vec<bool> = o.iter().map(|&v| v >= 1000.0).collect();
+            assert_eq!(demo_rows, (0..64).map(|i| i < 16).collect::<Vec<_>>(), "the first quarter from the demonstrations, the rest from the policy's episodes");
+        }
+        // Without demonstrations the share is void: every row from the policy's episodes.
+        let mut plain = Replay::new(1, false, 1, 8).with_demo_batch(0.25);
+        plain.add(episode(0.0, 4));
+        let b = plain.sample(16, 3, 0.9, &mut ChaCha8Rng::seed_from_u64(5));
+        assert!(matches!(&b.obs, Obs::Vector(o) if o.iter().all(|&v| v < 1000.0)));
     }
 }

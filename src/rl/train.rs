@@ -31,6 +31,11 @@ use super::reward::RewardTerms;
 use crate::io::{line_plot, read_csv, write_atomic, write_csv, write_state, Plot, Report, RunDir, Series};
 use crate::nn::{device, ComputeDevice};
 
+/// The flow-noise seed of training episode 0 (`rl.noise`), and of the
+/// first demonstration (`rl.demo_episodes`), far from each other.
+const TRAIN_NOISE_SEED_BASE: u64 = 7_000_000;
+const DEMO_NOISE_SEED_BASE: u64 = 8_000_000;
+
 /// Which starts `eval` runs a policy from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -100,6 +105,13 @@ pub struct RlState {
     /// The last update's critic loss (the next episode's row reports it until an update).
     #[serde(default)]
     pub critic_loss: Option<f64>,
+    /// Environment steps of the expert's episodes in the replay (`rl.demo_episodes`; not in `frames`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub demo_frames: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// One training episode.
@@ -184,7 +196,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     let dev = device(kind, seed)?;
     let mut agent = Agent::new(agent_cfg, &dev);
     let (obs_dim, pixels) = env.obs_spec();
-    let mut replay = Replay::new(obs_dim, pixels.is_some(), env.action_dim(), cfg.replay_capacity);
+    let mut replay = Replay::new(obs_dim, pixels.is_some(), env.action_dim(), cfg.replay_capacity).with_demo_batch(cfg.demo_batch);
     let mut rows: Vec<EpisodeRow> = read_csv(&dir.join("train.csv"))?;
     let mut evals: Vec<EvalRow> = read_csv(&dir.join("eval.csv"))?;
     if state.frames > 0 {
@@ -202,6 +214,11 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     }
 
     let bar = report.bar(cfg.frames as u64, "train-rl");
+    if cfg.demo_episodes > 0 && state.frames == 0 {
+        let (successes, frames) = record_demos(cfg, seed, &mut env, &mut replay)?;
+        state.demo_frames = frames;
+        report.line(&bar, &format!("train-rl: {} episodes of the scripted expert in the replay ({successes} complete, {frames} environment steps, not counted in the frames), {:.0}% of each batch", cfg.demo_episodes, 100.0 * cfg.demo_batch));
+    }
     bar.set_position(state.frames as u64);
     let t0 = Instant::now();
     let seconds0 = state.seconds;
@@ -224,7 +241,7 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
         let e = state.episodes;
         let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003).wrapping_add(e as u64));
         let start = train_seed(cfg, seed, e);
-        let noise_seed = 7_000_000 + e as u64;
+        let noise_seed = TRAIN_NOISE_SEED_BASE + e as u64;
         // Drawn only with demo resets on, so that runs without them keep their random streams.
         let mut demo_share = None;
         let watch = Instant::now();
@@ -358,6 +375,36 @@ pub fn train(cfg: &RlConfig, seed: u64, dir: &Path, kind: ComputeDevice, report:
     bar.finish_and_clear();
     times.total_s = t0.elapsed().as_secs_f64();
     Ok(TrainOutcome { state, evals, dir: dir.to_path_buf(), times })
+}
+
+/// Runs the scripted expert (without noise) for `rl.demo_episodes` episodes
+/// from the first training episodes' starts and keeps them in `replay` as
+/// demonstrations. Returns how many completed the task and their
+/// environment steps.
+fn record_demos(cfg: &RlConfig, seed: u64, env: &mut FlowEnv, replay: &mut Replay) -> Result<(usize, usize)> {
+    let (mut successes, mut frames) = (0, 0);
+    for k in 0..cfg.demo_episodes {
+        let start = train_seed(cfg, seed, k);
+        let obs = env.reset(start, DEMO_NOISE_SEED_BASE + k as u64)?;
+        let mut expert = env.expert(start);
+        let mut episode = Episode::new(&obs);
+        let mut success = false;
+        loop {
+            let (action, out) = env.expert_decision(expert.as_mut())?;
+            episode.push(&action, out.terms.total as f32, &out.obs);
+            success |= out.success;
+            frames += out.env_steps;
+            if out.done {
+                if out.terminal {
+                    episode.end_in_terminal();
+                }
+                break;
+            }
+        }
+        successes += success as usize;
+        replay.add_demo(episode);
+    }
+    Ok((successes, frames))
 }
 
 /// The start of the first episode after `episode` whose start has no flow
