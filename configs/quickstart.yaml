@@ -125,8 +125,11 @@ rl:
   height_target: null      # [low, high] m: the policy's third number names a tool height (genflow's departure; null: the paper's displacement)
   demo_resets: 0.0         # share of training episodes started partway through the scripted expert's rollout (0: the paper's resets)
   demo_curriculum: uniform # uniform | frontier: demo-reset shares drawn mostly where the policy succeeds about half the time
-  demo_episodes: 0         # scripted-expert episodes kept in the replay all run (genflow's departure; 0: the paper's, none)
-  demo_batch: 0.5          # share of each batch drawn from them (RLPD's symmetric sampling)
+  # A departure from the paper, on by default here: the UR5 learns nothing in
+  # the quickstart's frames without it (0-2% held-out against 60% with it;
+  # docs/results/rl-pick-n-place.md). 0 is the paper's learner.
+  demo_episodes: 50        # scripted-expert episodes kept in the replay all run
+  demo_batch: 0.25         # share of each batch drawn from them (0.5, RLPD's symmetric sampling: 57%)
   tool_offset: false       # obs flow: also the tool's offset from the first frame's 3-D keypoint centroid (decimetres)
   require_release: false   # true: complete only once the gripper has let go too (pick-n-place; the task's own test, TASKS.md's and Im2Flow2Act's, looks at the mug only)
   end_on_failure: false    # true: an episode ends when its task has failed (pick-n-place: the mug knocked over), a terminal state; genflow's addition, the paper runs every episode to its time limit

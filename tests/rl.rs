@@ -59,6 +59,8 @@ fn tiny() -> Config {
     r.train_starts = 2;
     r.ddim_steps = 2;
     r.replay_capacity = 10_000;
+    // No expert episodes in the replay (the quickstart's 50); the tests that need them set their own.
+    r.demo_episodes = 0;
     c.pipeline.eval_episodes = 2;
     c
 }

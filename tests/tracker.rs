@@ -45,7 +45,9 @@ fn tiny_config(dir: &Path, steps: usize, name: &str) -> PathBuf {
         .replace("t: 32 ", "t: 8 ")
         .replace("robots: []", "robots: [sphere]")
         .replace("image_size: 128 ", "image_size: 64 ")
-        .replace("eval_episodes: 10\n", "eval_episodes: 1\n");
+        .replace("eval_episodes: 10\n", "eval_episodes: 1\n")
+        // Two expert episodes in the replay (the quickstart's 50 would be most of the test's time).
+        .replace("demo_episodes: 50 ", "demo_episodes: 2 ");
     let path = dir.join(name);
     std::fs::write(&path, text).unwrap();
     path

@@ -14,3 +14,4 @@ set:
   # moving filter (17 of 20 dropped, docs/results/metaworld.md); at 12 px
   # (3.2 px at 128 px) 6 of 6 were kept in a trial collect.
   collect.filters.moving_threshold_480: 12
+  rl.demo_episodes: 0   # the paper's learner (the quickstart keeps expert episodes in its replay, a departure)

@@ -8,3 +8,4 @@ set:
   envs.robot: ur5
   rl.task: opening
   rl.robot: ur5
+  rl.demo_episodes: 0   # the paper's learner (the quickstart keeps expert episodes in its replay, a departure)

@@ -8,3 +8,4 @@ set:
   envs.robot: sawyer
   rl.task: stick-pull
   rl.robot: sawyer
+  rl.demo_episodes: 0   # the paper's learner (the quickstart keeps expert episodes in its replay, a departure)

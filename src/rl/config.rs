@@ -418,9 +418,6 @@ impl RlConfig {
         if !(0.0..1.0).contains(&self.demo_batch) {
             bail!("rl.demo_batch: expected a share of the batch in [0, 1), got {}", self.demo_batch);
         }
-        if self.demo_episodes > 0 && self.tracker != TrackerKind::Oracle {
-            bail!("rl.demo_episodes: the expert's episodes are tracked by the oracle only; set rl.tracker: oracle or rl.demo_episodes: 0");
-        }
         if self.demo_episodes > 0 && self.height_target.is_some() {
             bail!("rl.demo_episodes: the expert's decisions have no policy action under rl.height_target; set one of them off");
         }

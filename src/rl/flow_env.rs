@@ -29,6 +29,10 @@ use crate::sim::{Camera, Renderer};
 use crate::tasks::{ExpertNoise, Phase};
 use crate::tracker::{LearnedTracker, Observation, OracleTracker, PointTracker, TrackerKind};
 
+/// Called after every environment step with the env, the full robot action
+/// applied and the step's info.
+pub type AfterStep<'a> = dyn FnMut(&mut Env, &[f64], &crate::env::StepInfo) -> Result<()> + 'a;
+
 /// A start's first frame, as the oracle tracker and the flow used it.
 #[derive(Clone)]
 struct StartRecord {
@@ -542,7 +546,7 @@ impl FlowEnv {
     /// `step`, calling `after` after every environment step with the env,
     /// the full action applied and the step's info (`collect --policy
     /// checkpoint` records the episode there).
-    pub fn step_with(&mut self, action: &[f32], after: &mut dyn FnMut(&mut Env, &[f64], &crate::env::StepInfo) -> Result<()>) -> Result<StepOut> {
+    pub fn step_with(&mut self, action: &[f32], after: &mut AfterStep) -> Result<StepOut> {
         if action.len() != self.action_dim {
             bail!("an action of {} numbers, the policy's action has {}", action.len(), self.action_dim);
         }
@@ -561,7 +565,9 @@ impl FlowEnv {
     /// it acts at every environment step of the action repeat, as it does
     /// alone, and the decision is recorded as the policy's action whose
     /// repeat moves the tool as far (the mean of its translations, its last
-    /// gripper command; the translation clipped to the policy's bound).
+    /// gripper command; the translation clipped to the policy's bound). With
+    /// `action_space: position` the expert's rotation is not stored, as the
+    /// policy's action holds it (pick-n-place's expert only holds its first orientation).
     pub fn expert_decision(&mut self, expert: &mut dyn crate::tasks::Expert) -> Result<(Vec<f32>, StepOut)> {
         if self.cfg.height_target.is_some() {
             bail!("rl.demo_episodes: the expert's decisions have no policy action under rl.height_target");
@@ -585,7 +591,7 @@ impl FlowEnv {
     /// Runs one decision: `action_repeat` environment steps (fewer at the
     /// time limit or a terminal state), each with the full robot action
     /// `next` gives for the state then, the reward summed over them.
-    fn decide(&mut self, next: &mut dyn FnMut(&FlowEnv) -> Vec<f64>, after: &mut dyn FnMut(&mut Env, &[f64], &crate::env::StepInfo) -> Result<()>) -> Result<StepOut> {
+    fn decide(&mut self, next: &mut dyn FnMut(&FlowEnv) -> Vec<f64>, after: &mut AfterStep) -> Result<StepOut> {
         let mut terms = RewardTerms::default();
         let mut success = false;
         let mut terminal = false;
