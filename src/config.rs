@@ -243,10 +243,12 @@ mod tests {
         let mut all: Vec<String> = crate::tasks::registry().iter().map(|t| t.name.to_string()).collect();
         all.sort();
         assert_eq!(names, all, "one config per task");
-        // Everything not set is the base's.
+        // Everything not set is the base's; the tasks' configs keep the paper's learner.
         let pnp = Config::load(Some(&dir.join("pick-n-place.yaml"))).unwrap();
         let quickstart = Config::quickstart();
-        assert_eq!(Config { envs: quickstart.envs.clone(), ..pnp.clone() }, quickstart);
+        assert_eq!(pnp.rl.demo_episodes, 0);
+        let rl = crate::rl::RlConfig { demo_episodes: quickstart.rl.demo_episodes, ..pnp.rl.clone() };
+        assert_eq!(Config { envs: quickstart.envs.clone(), rl, ..pnp.clone() }, quickstart);
         assert_eq!(pnp.envs.robot, crate::robots::RobotKind::Ur5);
     }
 
