@@ -251,13 +251,13 @@ impl FlowEnv {
         self.cfg.train_starts > 0 || seed >= super::seeds::EVAL_SEED_BASE
     }
 
-    /// Whether a reset to `seed` would make a generated flow: a start that
-    /// comes back and has none yet.
     /// The task's scripted expert (without noise) for the start `seed`.
     pub fn expert(&self, seed: u64) -> Box<dyn crate::tasks::Expert> {
         self.env.expert(ExpertNoise::NONE, seed)
     }
 
+    /// Whether a reset to `seed` would make a generated flow: a start that
+    /// comes back and has none yet.
     pub fn lacks_flow(&self, seed: u64) -> bool {
         self.generator.is_some() && self.comes_back(seed) && !self.cache.contains_key(&seed)
     }
@@ -349,7 +349,7 @@ impl FlowEnv {
         let total = self.expert_steps_to_success(seed)?;
         let steps = ((share.clamp(0.0, 1.0) * total as f64) as usize).min(total.saturating_sub(1)).min(self.cfg.episode_steps.saturating_sub(1));
         self.reset(seed, noise_seed)?;
-        let mut expert = self.env.expert(ExpertNoise::NONE, seed);
+        let mut expert = self.expert(seed);
         for _ in 0..steps {
             let action = self.env.expert_action(expert.as_mut());
             self.note_grip(&action);

@@ -75,6 +75,13 @@ impl Episode {
     }
 }
 
+/// The episode and step of transition `g` of a store whose episodes start
+/// at the cumulative transition counts `offsets`.
+fn locate(offsets: &[usize], g: usize) -> (usize, usize) {
+    let i = offsets.partition_point(|&o| o <= g) - 1;
+    (i, g - offsets[i])
+}
+
 /// A sampled batch, row-major.
 #[derive(Clone, Debug)]
 pub struct Batch {
@@ -186,13 +193,11 @@ impl Replay {
         let (mut reward, mut discount) = (Vec::with_capacity(size), Vec::with_capacity(size));
         for row in 0..size {
             let (e, t) = if row < from_demos {
-                let g = rng.random_range(0..self.demo_transitions);
-                let i = self.demo_offsets.partition_point(|&o| o <= g) - 1;
-                (&self.demos[i], g - self.demo_offsets[i])
+                let (i, t) = locate(&self.demo_offsets, rng.random_range(0..self.demo_transitions));
+                (&self.demos[i], t)
             } else {
-                let g = rng.random_range(0..self.transitions);
-                let i = self.offsets.partition_point(|&o| o <= g) - 1;
-                (&self.episodes[i], g - self.offsets[i])
+                let (i, t) = locate(&self.offsets, rng.random_range(0..self.transitions));
+                (&self.episodes[i], t)
             };
             let k = nstep.min(e.steps - t);
             let (mut r, mut disc) = (0.0, 1.0);
