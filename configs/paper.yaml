@@ -47,11 +47,13 @@ flow:
       max_words: 12
       patch: 32              # first-frame patches, pixels (480 / 32 = 15 x 15)
       keypoint_stride: 1     # every grid point is a keypoint token
+      end_point: false       # no end-point head: the first frame reaches the UNet as patch tokens only
     ddim_steps: 25
     guidance: 8.0
     prediction: epsilon      # the UNet predicts the noise (Stable Diffusion 1.x)
     centre_latents: false
     samples: 1               # one draw per generated flow
+    end_anchor: false
   vae: {steps: 20000, lr: 1.0e-4, batch: 64}
   decoder: {steps: 20000, lr: 5.0e-5, batch: 64}   # the paper: 400 epochs at 5e-5
   spatial: {steps: 20000, lr: 1.0e-4, batch: 32}

@@ -49,6 +49,10 @@ flow:
       max_words: 12
       patch: 16              # first-frame patches, pixels
       keypoint_stride: 4     # every 4th grid row/column as keypoint tokens (1: all 1024)
+      # genflow's addition, on here: a small conv head finds where the object ends in the
+      # first frame (held-out 2.7 px at 128 px), and the UNet is conditioned on it. The
+      # patch tokens alone never located the plate (docs/results/flow-model.md). false: the paper's.
+      end_point: true
     ddim_steps: 25
     guidance: 3.0
     fill_static: true        # static points take the nearest moving point's motion in training (a smooth field for the autoencoder)
@@ -58,6 +62,7 @@ flow:
     prediction: sample       # epsilon (the paper's) | sample (x_0) | v: what the UNet predicts
     centre_latents: true     # diffuse latents less the training mean latent (a zero prediction is the mean flow)
     samples: 1               # draws averaged per generated flow (the paper: 1)
+    end_anchor: true         # each flow's end moved to the head's guess, in step with its own progress: the flow's end 7.5 -> 2.5 px, the UR5's held-out success below (false: the flow as sampled)
   vae: {steps: 600, lr: 2.0e-3, batch: 32}
   decoder: {steps: 200, lr: 5.0e-4, batch: 32}
   spatial: {steps: 800, lr: 5.0e-4, batch: 16}

@@ -243,12 +243,17 @@ mod tests {
         let mut all: Vec<String> = crate::tasks::registry().iter().map(|t| t.name.to_string()).collect();
         all.sort();
         assert_eq!(names, all, "one config per task");
-        // Everything not set is the base's; the tasks' configs keep the paper's learner.
+        // Everything not set is the base's; the tasks' configs keep the paper's
+        // learner and the flow model their cells were measured with (no end-point head).
         let pnp = Config::load(Some(&dir.join("pick-n-place.yaml"))).unwrap();
         let quickstart = Config::quickstart();
         assert_eq!(pnp.rl.demo_episodes, 0);
+        assert!(!pnp.flow.model.conditioning.end_point && !pnp.flow.model.end_anchor);
         let rl = crate::rl::RlConfig { demo_episodes: quickstart.rl.demo_episodes, ..pnp.rl.clone() };
-        assert_eq!(Config { envs: quickstart.envs.clone(), rl, ..pnp.clone() }, quickstart);
+        let mut flow = pnp.flow.clone();
+        flow.model.conditioning.end_point = quickstart.flow.model.conditioning.end_point;
+        flow.model.end_anchor = quickstart.flow.model.end_anchor;
+        assert_eq!(Config { envs: quickstart.envs.clone(), rl, flow, ..pnp.clone() }, quickstart);
         assert_eq!(pnp.envs.robot, crate::robots::RobotKind::Ur5);
     }
 

@@ -6,7 +6,7 @@ use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Distribution, Tensor};
-use genflow::diffusion::{AutoencoderConfig, Condition, ConditionPart, ConditioningConfig, Denoiser, FlowModelConfig, LatentSpace, Prediction, Reconstruction, Sampling, Scheduler, UNetConfig, Upsample};
+use genflow::diffusion::{end_point, normalise_flow, AutoencoderConfig, Condition, ConditionPart, ConditioningConfig, Denoiser, FlowModelConfig, LatentSpace, Prediction, Reconstruction, Sampling, Scheduler, UNetConfig, Upsample};
 use genflow::nn::{device, ComputeDevice};
 use std::collections::BTreeMap;
 
@@ -14,13 +14,14 @@ fn tiny() -> FlowModelConfig {
     FlowModelConfig {
         autoencoder: AutoencoderConfig { channels: 4, levels: 2, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L2, upsample: Upsample::Nearest, out_norm: false },
         unet: UNetConfig { channels: 16, multipliers: vec![1, 2], heads: 2, motion_heads: 2, lora_rank: 2, lora_alpha: 2.0 },
-        conditioning: ConditioningConfig { dim: 16, vocab: 64, max_words: 6, patch: 8, keypoint_stride: 2, image_stem: 1 },
+        conditioning: ConditioningConfig { dim: 16, vocab: 64, max_words: 6, patch: 8, keypoint_stride: 2, image_stem: 1, end_point: false },
         ddim_steps: 3,
         guidance: 2.0,
         fill_static: true,
         prediction: Prediction::Epsilon,
         centre_latents: false,
         samples: 1,
+        end_anchor: false,
     }
 }
 
@@ -183,4 +184,81 @@ fn a_saved_and_loaded_checkpoint_gives_the_same_samples() {
     let b = den2.generate(&ae2, &condition(), [4, 8, 8], &space(), &Sampling::of(&cfg), 5, &dev2);
     assert_eq!(a, b);
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The end-point head on images of one bright square each, trained on the
+/// square's centre: the soft-argmax learns to find it at any position.
+#[test]
+fn the_end_point_head_learns_to_find_an_object() {
+    let _serial = serial();
+    let dev = device(ComputeDevice::Flex, 5).unwrap().autodiff();
+    let mut cfg = tiny();
+    cfg.conditioning.end_point = true;
+    let size = 32;
+    let mut den = cfg.init_denoiser(size, &dev);
+    // Squares of 6 px at 12 positions, centres in pixels.
+    let items: Vec<(Vec<u8>, [f32; 2])> = (0..12)
+        .map(|i| {
+            let (x0, y0) = (2 + (i * 7) % 24, 3 + (i * 11) % 23);
+            let image = (0..size * size).flat_map(|p| {
+                let inside = (x0..x0 + 6).contains(&(p % size)) && (y0..y0 + 6).contains(&(p / size));
+                if inside { [230, 40, 40] } else { [60, 70, 80] }
+            });
+            (image.collect(), [x0 as f32 + 3.0, y0 as f32 + 3.0])
+        })
+        .collect();
+    let images = Tensor::cat(items.iter().map(|(im, _)| genflow::diffusion::image_tensor(im, size, &dev)).collect(), 0);
+    let truth: Vec<f32> = items.iter().flat_map(|(_, c)| [c[0] / size as f32 * 2.0 - 1.0, c[1] / size as f32 * 2.0 - 1.0]).collect();
+    let truth = Tensor::<2>::from_data(burn::tensor::TensorData::new(truth, [items.len(), 2]), &dev);
+    let error_px = |den: &Denoiser| -> f32 {
+        let e = den.conditioning.predict_end(images.clone()).unwrap() - truth.clone();
+        e.powi_scalar(2).sum_dim(1).sqrt().mean().into_scalar::<f32>() * size as f32 / 2.0
+    };
+    let first = error_px(&den);
+    let mut opt = AdamWConfig::new().init();
+    for _ in 0..150 {
+        let loss = (den.conditioning.predict_end(images.clone()).unwrap() - truth.clone()).powi_scalar(2).mean();
+        let grads = GradientsParams::from_grads(loss.backward(), &den);
+        den = opt.step(3e-3, den, grads);
+    }
+    let last = error_px(&den);
+    assert!(first > 5.0 && last < 2.0, "mean end error {first:.2} px -> {last:.2} px");
+}
+
+/// With the anchor, the generated flow ends where the head says; with the
+/// image left out the head gives nothing and the flow is the model's own.
+#[test]
+fn an_anchored_flow_ends_at_the_heads_end_point() {
+    let _serial = serial();
+    let dev = device(ComputeDevice::Flex, 6).unwrap();
+    let mut cfg = tiny();
+    cfg.conditioning.end_point = true;
+    cfg.end_anchor = true;
+    let ae = cfg.init_autoencoder(&dev);
+    let den = cfg.init_denoiser(16, &dev);
+    let c = condition();
+    let head: Vec<f32> = den.conditioning.predict_end(genflow::diffusion::image_tensor(&c.image, c.size, &dev)).unwrap().into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
+    let anchored = Sampling::of(&cfg);
+    let flow = den.generate(&ae, &c, [5, 8, 8], &space(), &anchored, 9, &dev);
+    // The flow's points less the keypoints (not less its own first frame, which the decoder need not put on them).
+    let from_keypoints = |f: &genflow::flow::Flow| -> Vec<f32> {
+        let mut v = normalise_flow(f, c.size);
+        for k in 0..5 {
+            for p in 0..64 {
+                let (u, w, _) = f.at(k, p);
+                v[(k * 3) * 64 + p] = (u - c.keypoints[p][0]) / (0.25 * c.size as f32);
+                v[(k * 3 + 1) * 64 + p] = (w - c.keypoints[p][1]) / (0.25 * c.size as f32);
+            }
+        }
+        v
+    };
+    let end = end_point(&from_keypoints(&flow), &c.keypoints, 5, 8, 8, c.size);
+    let free = den.generate(&ae, &c, [5, 8, 8], &space(), &Sampling { end_anchor: false, ..anchored }, 9, &dev);
+    assert_ne!(free, flow);
+    assert!((end[0] - head[0]).abs() < 1e-4 && (end[1] - head[1]).abs() < 1e-4, "{end:?} against the head's {head:?}");
+    for p in 0..8 * 8 {
+        assert_eq!(free.at(0, p), flow.at(0, p), "the first frame stays");
+    }
+    let no_image = Sampling { drop: Some(ConditionPart::Image), ..anchored };
+    assert_eq!(den.generate(&ae, &c, [5, 8, 8], &space(), &no_image, 9, &dev), den.generate(&ae, &c, [5, 8, 8], &space(), &Sampling { end_anchor: false, ..no_image }, 9, &dev));
 }

@@ -265,7 +265,7 @@ fn pipeline_runs_end_to_end_and_writes_a_report() {
     c.rl.demo_episodes = 3;
     let departures = c.rl.departures();
     assert!(departures.len() == 1 && departures[0].contains("rl.demo_episodes: 3"), "{departures:?}");
-    match tiny().rl.departures().as_slice() {
+    match [tiny().flow.model.departures(), tiny().rl.departures()].concat().as_slice() {
         [] => assert!(report.contains("no option away from its method"), "{report}"),
         some => assert!(report.contains("Departures from the paper") && some.iter().all(|d| report.contains(d.as_str())), "{report}"),
     }

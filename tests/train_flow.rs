@@ -61,8 +61,11 @@ fn train_generate_and_evaluate_on_a_tiny_dataset() {
     let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
     let rows: Vec<(&str, f64)> = e["rows"].as_array().unwrap().iter().map(|r| (r["name"].as_str().unwrap(), r["errors"]["ade"].as_f64().unwrap())).collect();
     let names: Vec<&str> = rows.iter().map(|r| r.0).collect();
-    assert_eq!(names, ["model", "model, no text", "model, no image", "model, no keypoints", "autoencoder", "oracle points", "mean flow", "zero motion"], "{eval}");
+    // The quickstart's end-point head and anchor (spatial trains the head, motion keeps it): the unanchored model has a row.
+    assert_eq!(names, ["model", "model, no text", "model, no image", "model, no keypoints", "model, no end anchor", "autoencoder", "oracle points", "mean flow", "zero motion"], "{eval}");
     assert!(rows.iter().all(|r| r.1.is_finite()), "{eval}");
+    assert_ne!(rows[0].1, rows[4].1, "the anchor moves the flow");
+    assert!(e["end_point_error"].as_f64().is_some_and(|px| px.is_finite() && px >= 0.0), "the head's own error: {eval}");
     assert!(run.join("eval_flow.png").is_file());
     let flow = dir.join("g.npz");
     ok(&["generate", "--checkpoint", run.to_str().unwrap(), "--robot", "sphere", "--seed", "2", "--out", flow.to_str().unwrap()]);
@@ -79,19 +82,24 @@ fn train_generate_and_evaluate_on_a_tiny_dataset() {
     let eval = ok(&["eval", "flow", "--checkpoint", centred.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--samples", "2", "--no-ablations", "--json"]);
     let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
     assert_eq!(e["samples"], 2);
-    assert_eq!(e["rows"].as_array().unwrap().len(), 5, "{eval}");
+    assert_eq!(e["rows"].as_array().unwrap().len(), 6, "{eval}");
     // Sampling settings other than the run's: recorded, and they change the draw.
     let other = ok(&["eval", "flow", "--checkpoint", centred.to_str().unwrap(), "--dataset", d.to_str().unwrap(), "--samples", "2", "--no-ablations", "--guidance", "0", "--ddim-steps", "2", "--json"]);
     let o: serde_json::Value = serde_json::from_str(other.trim()).unwrap();
     assert_eq!((o["guidance"].as_f64(), o["ddim_steps"].as_u64()), (Some(0.0), Some(2)), "{other}");
     assert_ne!(o["rows"][0]["errors"], e["rows"][0]["errors"], "the model row with other sampling settings");
-    assert_eq!(o["rows"][1]["errors"], e["rows"][1]["errors"], "the autoencoder's row does not sample");
+    assert_eq!(o["rows"][2]["name"], "autoencoder");
+    assert_eq!(o["rows"][2]["errors"], e["rows"][2]["errors"], "the autoencoder's row does not sample");
     for (flag, value) in [("--guidance", "-1"), ("--ddim-steps", "0")] {
         let bad = genflow(&["eval", "flow", "--checkpoint", centred.to_str().unwrap(), "--dataset", d.to_str().unwrap(), &format!("{flag}={value}")]);
         assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains(flag), "{flag} {value}");
     }
     let bad = genflow(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--set", "flow.model.samples=0"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("flow.model.samples"));
+    assert!(!dir.join("bad").exists(), "nothing written for a refused config");
+    let bad = genflow(&["train-flow", "--config", c, "--dataset", d.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--set", "flow.model.conditioning.end_point=false"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("flow.model.end_anchor") && err.contains("flow.model.conditioning.end_point"), "{err}");
     assert!(!dir.join("bad").exists(), "nothing written for a refused config");
 
     // Another config into the same run folder is refused.

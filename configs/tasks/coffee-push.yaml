@@ -15,3 +15,5 @@ set:
   # (3.2 px at 128 px) 6 of 6 were kept in a trial collect.
   collect.filters.moving_threshold_480: 12
   rl.demo_episodes: 0   # the paper's learner (the quickstart keeps expert episodes in its replay, a departure)
+  flow.model.conditioning.end_point: false   # the flow model as the table's cells were measured (the quickstart adds an end-point head)
+  flow.model.end_anchor: false

@@ -9,3 +9,5 @@ set:
   rl.task: pouring
   rl.robot: ur5
   rl.demo_episodes: 0   # the paper's learner (the quickstart keeps expert episodes in its replay, a departure)
+  flow.model.conditioning.end_point: false   # the flow model as the table's cells were measured (the quickstart adds an end-point head)
+  flow.model.end_anchor: false

@@ -28,6 +28,9 @@ pub fn eval(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions, kin
             let f = &r.errors;
             s.push_str(&format!("{:<20} {:>8.2} {:>8.2} {:>12.2} {:>8.2} {:>7.2} {:>10.1} {:>9.1}%\n", r.name, f.ade, f.fde, f.translation_error, f.end_translation_error, f.end_reach, f.rotation_error, 100.0 * f.visibility_accuracy));
         }
+        if let Some(px) = e.end_point_error {
+            s.push_str(&format!("the end-point head's guess: {px:.2} px from the true end, on average\n"));
+        }
         s.push_str(&format!("generated (left) and true (right) tracks: {}", e.picture));
         s
     })?;

@@ -60,11 +60,11 @@ pub fn run(cfg: &Config, config_path: Option<&Path>, out: &Path, kind: ComputeDe
         trained.frames
     ));
     md.push_str(&format!("**Success rate: {:.0}%** over {} evaluation episodes (held-out starts).\n\n", 100.0 * rate, ev.episodes));
-    let departures = rl.departures();
+    let departures = [cfg.flow.model.departures(), rl.departures()].concat();
     if departures.is_empty() {
         md.push_str("Trained as the paper trains: no option away from its method is set.\n\n");
     } else {
-        md.push_str("**Departures from the paper** (options this config sets; the figures without them are in docs/results/rl-pick-n-place.md):\n\n");
+        md.push_str("**Departures from the paper** (options this config sets; the figures without them are in docs/results/flow-model.md and docs/results/rl-pick-n-place.md):\n\n");
         for d in &departures {
             md.push_str(&format!("- {d}\n"));
         }

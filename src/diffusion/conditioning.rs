@@ -8,7 +8,7 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::gelu;
+use burn::tensor::activation::{gelu, silu, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
@@ -32,6 +32,15 @@ pub struct ConditioningConfig {
     /// linear map of each patch). The patch must be divisible by 2^stem.
     #[serde(default)]
     pub image_stem: usize,
+    /// A head that reads from the first frame where the moving points end
+    /// (a small convolution stack and a spatial soft-argmax), trained on
+    /// the flows' true ends. Its guess, the end and its offset from the
+    /// keypoints' centroid, is added to the UNet's timestep embedding (as
+    /// ADM adds its class embedding). genflow's addition: the patch tokens
+    /// alone do not locate the goal at these sizes
+    /// (docs/results/flow-model.md); off: the paper's conditioning.
+    #[serde(default)]
+    pub end_point: bool,
 }
 
 impl ConditioningConfig {
@@ -92,6 +101,21 @@ pub struct ImageEncoder {
     pub norm: LayerNorm,
 }
 
+/// Where the moving points end, read from the first frame: strided 3x3
+/// convolutions to a quarter of the image, one logit map, and its soft-argmax
+/// (the spatial softmax of Levine et al. 2016), so that locating the goal is
+/// a detection the convolutions learn at every position of every image.
+#[derive(Module, Debug)]
+pub struct EndPointHead {
+    pub convs: Vec<Conv2d>,
+    pub logits: Conv2d,
+    pub embed_in: Linear,
+    pub embed_out: Linear,
+}
+
+/// The head's convolutions: (output channels, stride).
+const END_POINT_LAYERS: [(usize, usize); 4] = [(16, 2), (32, 2), (32, 1), (32, 1)];
+
 #[derive(Module, Debug)]
 pub struct KeypointEncoder {
     pub proj: Linear,
@@ -103,13 +127,16 @@ pub struct Conditioning {
     pub text: TextEncoder,
     pub image: ImageEncoder,
     pub keypoints: KeypointEncoder,
+    pub end_point: Option<EndPointHead>,
     pub vocab: usize,
     pub max_words: usize,
     pub keypoint_stride: usize,
 }
 
 impl ConditioningConfig {
-    pub fn init(&self, image_size: usize, device: &Device) -> Conditioning {
+    /// The encoders for `image_size` images; `embedding` is the width of the
+    /// UNet's timestep embedding, which the end-point head adds to.
+    pub fn init(&self, image_size: usize, embedding: usize, device: &Device) -> Conditioning {
         let d = self.dim;
         let patches = (image_size / self.patch).pow(2);
         Conditioning {
@@ -130,6 +157,23 @@ impl ConditioningConfig {
                 norm: LayerNormConfig::new(d).init(device),
             },
             keypoints: KeypointEncoder { proj: LinearConfig::new(d, d).init(device), dim: d },
+            end_point: self.end_point.then(|| {
+                let mut c_in = 3;
+                let convs = END_POINT_LAYERS
+                    .iter()
+                    .map(|&(c, stride)| {
+                        let conv = conv3x3(c_in, c, stride, device);
+                        c_in = c;
+                        conv
+                    })
+                    .collect();
+                EndPointHead {
+                    convs,
+                    logits: Conv2dConfig::new([c_in, 1], [1, 1]).init(device),
+                    embed_in: LinearConfig::new(2 * d, embedding).init(device),
+                    embed_out: LinearConfig::new(embedding, embedding).init(device),
+                }
+            }),
             vocab: self.vocab,
             max_words: self.max_words,
             keypoint_stride: self.keypoint_stride.max(1),
@@ -177,6 +221,47 @@ impl Conditioning {
         self.keypoints.proj.forward(x)
     }
 
+    /// The end-point head's guess of where the moving points end, [B, 2]
+    /// (u, v in [-1, 1]), from first frames [B, 3, S, S]; None without the head.
+    pub fn predict_end(&self, images: Tensor<4>) -> Option<Tensor<2>> {
+        let head = self.end_point.as_ref()?;
+        let size = images.dims()[3];
+        let x = head.convs.iter().fold(images, |x, conv| gelu(conv.forward(x)));
+        let logits = head.logits.forward(x);
+        let [b, _, h, w] = logits.dims();
+        let device = logits.device();
+        let weights = softmax(logits.reshape([b, h * w]), 1);
+        // A cell's centre in image coordinates: stride-2 3x3 convolutions
+        // with padding 1 centre output cell j on input pixel 2j.
+        let stride = (size / w) as f32;
+        let coord = |i: usize| ((stride * i as f32 + 0.5) / size as f32) * 2.0 - 1.0;
+        let grid: Vec<f32> = (0..h * w).flat_map(|i| [coord(i % w), coord(i / w)]).collect();
+        let grid = Tensor::<2>::from_data(TensorData::new(grid, [h * w, 2]), &device);
+        Some(weights.matmul(grid))
+    }
+
+    /// The end-point embedding [B, embedding] of ends (u, v in [-1, 1]): an
+    /// MLP of the sin-cos of the end and of its offset from the centroid of
+    /// each item's keypoints (in [-1, 1] too).
+    pub fn end_embedding(&self, ends: &[[f32; 2]], points: &[Vec<[f32; 2]>], device: &Device) -> Option<Tensor<2>> {
+        let head = self.end_point.as_ref()?;
+        let d = self.keypoints.dim;
+        let features: Vec<f32> = ends
+            .iter()
+            .zip(points)
+            .flat_map(|(e, p)| {
+                let n = p.len().max(1) as f32;
+                let (u, v) = p.iter().fold((0.0, 0.0), |(u, v), q| (u + q[0], v + q[1]));
+                let offset = [e[0] - u / n, e[1] - v / n];
+                let mut f = sincos_2d(&[*e], d, 8.0);
+                f.extend(sincos_2d(&[offset], d, 8.0));
+                f
+            })
+            .collect();
+        let x = Tensor::<2>::from_data(TensorData::new(features, [ends.len(), 2 * d]), device);
+        Some(head.embed_out.forward(silu(head.embed_in.forward(x))))
+    }
+
     /// The whole context: text, image and keypoint tokens in one sequence.
     pub fn context(&self, texts: &[&str], images: Tensor<4>, points: &[Vec<[f32; 2]>], grid_w: usize) -> Tensor<3> {
         let device = images.device();
@@ -190,7 +275,7 @@ mod tests {
 
     #[test]
     fn the_image_stem_needs_a_patch_divisible_by_its_strides() {
-        let cfg = |patch, image_stem| ConditioningConfig { dim: 32, vocab: 256, max_words: 8, patch, keypoint_stride: 4, image_stem };
+        let cfg = |patch, image_stem| ConditioningConfig { dim: 32, vocab: 256, max_words: 8, patch, keypoint_stride: 4, image_stem, end_point: false };
         for (patch, stem) in [(16, 0), (16, 2), (16, 4), (12, 2), (1, 0)] {
             assert!(cfg(patch, stem).validate().is_ok(), "patch {patch}, stem {stem}");
         }
@@ -215,8 +300,8 @@ mod tests {
         let (_seeded, device) = crate::nn::seeded_for_test(0);
         // The linear patch embedding and a two-layer conv stem give one token per patch alike.
         for image_stem in [0, 2] {
-            let cfg = ConditioningConfig { dim: 32, vocab: 256, max_words: 8, patch: 16, keypoint_stride: 4, image_stem };
-            let c = cfg.init(64, &device);
+            let cfg = ConditioningConfig { dim: 32, vocab: 256, max_words: 8, patch: 16, keypoint_stride: 4, image_stem, end_point: false };
+            let c = cfg.init(64, 32, &device);
             let images = Tensor::<4>::zeros([2, 3, 64, 64], &device);
             let pts: Vec<Vec<[f32; 2]>> = (0..2).map(|_| (0..64).map(|i| [(i % 8) as f32 / 8.0, (i / 8) as f32 / 8.0]).collect()).collect();
             let ctx = c.context(&["open the drawer", "fold the cloth"], images, &pts, 8);

@@ -50,6 +50,9 @@ pub struct EvalFlow {
     /// predictor, the mean flow of the training episodes and zero motion.
     pub rows: Vec<EvalRow>,
     pub seconds_per_flow: f64,
+    /// With an end-point head: its mean distance (pixels) from the true end
+    /// it learns (`end_point` of the flow as trained on), over the episodes.
+    pub end_point_error: Option<f64>,
     pub picture: String,
 }
 
@@ -73,6 +76,8 @@ fn add(a: &mut FlowErrors, b: &FlowErrors, n: f64) {
 /// Row names, in the order printed.
 pub const MODEL: &str = "model";
 const ABLATIONS: [(&str, ConditionPart); 3] = [("model, no text", ConditionPart::Text), ("model, no image", ConditionPart::Image), ("model, no keypoints", ConditionPart::Keypoints)];
+/// With `flow.model.end_anchor`: the model sampled without moving its end to the head's.
+pub const UNANCHORED: &str = "model, no end anchor";
 pub const AUTOENCODER: &str = "autoencoder";
 pub const ORACLE: &str = "oracle points";
 pub const MEAN_FLOW: &str = "mean flow";
@@ -139,17 +144,28 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions,
     if ablations {
         names.extend(ABLATIONS.iter().map(|a| a.0));
     }
+    let anchored = den.conditioning.end_point.is_some() && sampling.end_anchor;
+    if anchored {
+        names.push(UNANCHORED);
+    }
     names.extend([AUTOENCODER, ORACLE, MEAN_FLOW, ZERO_MOTION]);
     let mut rows: Vec<EvalRow> = names.iter().map(|n| EvalRow { name: n.to_string(), errors: FlowErrors::default() }).collect();
     let n = held.len() as f64;
     let mut secs = 0.0;
     let mut picture = None;
+    let mut end_point_error = den.conditioning.end_point.as_ref().map(|_| 0.0);
     for (j, &i) in held.iter().enumerate() {
         let sample = ds.sample(i)?;
         let cond = Condition { text: sample.entry.text.clone(), image: sample.first_frame.clone(), size: sample.size, keypoints: sample.keypoints.chunks(2).map(|p| [p[0], p[1]]).collect() };
         let pts: Vec<usize> = sample.filtered_indices.iter().map(|&p| p as usize).collect();
         let draw_seed = seed.wrapping_add(j as u64);
         let t0 = Instant::now();
+        if let (Some(sum), Some(end)) = (end_point_error.as_mut(), den.conditioning.predict_end(super::image_tensor(&cond.image, cond.size, &dev))) {
+            let e: Vec<f32> = end.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 end point");
+            let truth = super::end_point(&super::training_frames(&sample.flow, sample.size, m.fill_static), &cond.keypoints, st.t, st.h, st.w, sample.size);
+            let half = sample.size as f64 / 2.0;
+            *sum += ((e[0] - truth[0]) as f64).hypot((e[1] - truth[1]) as f64) * half / n;
+        }
         let generated = den.generate(&ae, &cond, [st.t, st.h, st.w], &space, &sampling, draw_seed, &dev);
         secs += t0.elapsed().as_secs_f64() / n;
         let mut flows: Vec<(&str, Flow)> = vec![(MODEL, generated.clone())];
@@ -158,6 +174,9 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions,
                 let without = Sampling { drop: Some(part), ..sampling };
                 flows.push((name, den.generate(&ae, &cond, [st.t, st.h, st.w], &space, &without, draw_seed, &dev)));
             }
+        }
+        if anchored {
+            flows.push((UNANCHORED, den.generate(&ae, &cond, [st.t, st.h, st.w], &space, &Sampling { end_anchor: false, ..sampling }, draw_seed, &dev)));
         }
         flows.push((AUTOENCODER, reconstruct(&ae, &sample.flow, &cond.keypoints, sample.size, m.fill_static, &dev)));
         flows.push((ORACLE, oracle.predict(&sample)?.unwrap_or_else(|| zero_motion(&sample.flow))));
@@ -182,6 +201,7 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions,
         weights: if run.config.ema_decay.is_some() { "average" } else { "last" },
         rows,
         seconds_per_flow: secs,
+        end_point_error,
         picture: picture.unwrap_or_default(),
     })
 }

@@ -19,7 +19,7 @@ pub use conditioning::{tokenize, Conditioning, ConditioningConfig};
 pub use eval::{evaluate, EvalFlow, EvalOptions, EvalRow, AUTOENCODER, MEAN_FLOW, MODEL, ORACLE, ZERO_MOTION};
 pub use export::{generate_to, Generated, Source};
 pub use generator::{FlowGenerator, GeneratedFlow};
-pub use model::{denormalise_flow, fill_static, image_tensor, normalise_flow, normalise_points, training_frames, Condition, ConditionPart, Denoiser, FlowModelConfig, LatentSpace, Sampling};
+pub use model::{anchor_end, denormalise_flow, end_point, fill_static, image_tensor, normalise_flow, normalise_points, training_frames, Condition, ConditionPart, Conditions, Denoiser, FlowModelConfig, LatentSpace, Sampling};
 pub use motion::{MotionModule, MotionModuleConfig};
 pub use oracle_predictor::OraclePredictor;
 pub use scheduler::{guide, Prediction, Scheduler};

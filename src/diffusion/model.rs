@@ -38,6 +38,13 @@ pub struct FlowModelConfig {
     /// displacements; visibility by majority). 1 (the paper's): one draw.
     #[serde(default = "one")]
     pub samples: usize,
+    /// Shift each generated flow's moving points, in step with their own
+    /// progress, so that their centroid ends where the end-point head puts
+    /// it: the generator gives the path, the head the goal (as target-driven
+    /// trajectory prediction does). Needs `conditioning.end_point`.
+    /// genflow's addition; off: the flow as sampled.
+    #[serde(default)]
+    pub end_anchor: bool,
 }
 
 fn one() -> usize {
@@ -72,12 +79,40 @@ pub struct Sampling {
     pub samples: usize,
     pub prediction: Prediction,
     pub drop: Option<ConditionPart>,
+    /// Whether the flow's end is moved to the end-point head's guess (when the model has the head).
+    pub end_anchor: bool,
 }
 
 impl Sampling {
     /// The model config's own settings.
     pub fn of(m: &FlowModelConfig) -> Self {
-        Self { steps: m.ddim_steps, guidance: m.guidance, samples: m.samples.max(1), prediction: m.prediction, drop: None }
+        Self { steps: m.ddim_steps, guidance: m.guidance, samples: m.samples.max(1), prediction: m.prediction, drop: None, end_anchor: m.end_anchor }
+    }
+}
+
+/// What the UNet is conditioned on, per item.
+#[derive(Clone, Debug)]
+pub struct Conditions {
+    /// The cross-attention's context [B, M, D].
+    pub tokens: Tensor<3>,
+    /// Added to the timestep embedding [B, E]: the end-point head's guess, embedded.
+    pub embedding: Option<Tensor<2>>,
+    /// The end-point head's guess [B, 2], with its graph (for the head's own
+    /// loss); None without the head or with the image left out.
+    pub end: Option<Tensor<2>>,
+}
+
+impl Conditions {
+    /// The same conditions with each item's kept (1) or dropped (0, the
+    /// unconditional model's input): classifier-free guidance's dropout.
+    pub fn masked(self, keep: Vec<f32>, device: &Device) -> Self {
+        let b = keep.len();
+        let mask = Tensor::<1>::from_data(TensorData::new(keep, [b]), device);
+        Self {
+            tokens: self.tokens * mask.clone().reshape([b, 1, 1]),
+            embedding: self.embedding.map(|e| e * mask.reshape([b, 1])),
+            end: self.end,
+        }
     }
 }
 
@@ -98,7 +133,39 @@ impl FlowModelConfig {
         if self.ddim_steps == 0 {
             anyhow::bail!("flow.model.ddim_steps: expected at least 1, got 0");
         }
+        if self.end_anchor && !self.conditioning.end_point {
+            anyhow::bail!("flow.model.end_anchor: true needs flow.model.conditioning.end_point: true (the head that gives the end)");
+        }
         Ok(())
+    }
+
+    /// The options this config sets away from the paper's flow model
+    /// (Im2Flow2Act's AnimateDiff), each as a line for a report.
+    pub fn departures(&self) -> Vec<String> {
+        let mut d = Vec::new();
+        if self.prediction != Prediction::Epsilon {
+            let (key, what) = match self.prediction {
+                Prediction::Sample => ("sample", "the clean latent"),
+                _ => ("v", "v"),
+            };
+            d.push(format!("`flow.model.prediction: {key}`: the UNet predicts {what} (the paper's predicts the noise)"));
+        }
+        if self.centre_latents {
+            d.push("`flow.model.centre_latents`: latents diffused less the training mean (the paper's: the latent itself)".into());
+        }
+        if self.fill_static {
+            d.push("`flow.model.fill_static`: static points take the nearest moving point's motion in training".into());
+        }
+        if self.samples > 1 {
+            d.push(format!("`flow.model.samples: {}`: draws averaged per flow (the paper: one)", self.samples));
+        }
+        if self.conditioning.end_point {
+            d.push("`flow.model.conditioning.end_point`: a head reads where the object ends from the first frame and conditions the UNet on it".into());
+        }
+        if self.end_anchor {
+            d.push("`flow.model.end_anchor`: each flow's end moved to the head's guess".into());
+        }
+        d
     }
 
     pub fn init_autoencoder(&self, device: &Device) -> Autoencoder {
@@ -106,7 +173,7 @@ impl FlowModelConfig {
     }
     pub fn init_denoiser(&self, image_size: usize, device: &Device) -> Denoiser {
         Denoiser {
-            conditioning: self.conditioning.init(image_size, device),
+            conditioning: self.conditioning.init(image_size, 4 * self.unet.channels, device),
             unet: self.unet.init(self.autoencoder.latent_channels, self.conditioning.dim, device),
         }
     }
@@ -162,9 +229,7 @@ const STATIC_BELOW: f32 = 0.015;
 /// moving point on the grid, at every frame. Unchanged when nothing moves.
 pub fn fill_static(values: &mut [f32], t: usize, h: usize, w: usize) {
     let n = h * w;
-    let moving: Vec<bool> = (0..n)
-        .map(|p| (0..t).any(|k| values[(k * 3) * n + p].hypot(values[(k * 3 + 1) * n + p]) >= STATIC_BELOW))
-        .collect();
+    let moving = moving_points(values, t, n);
     let movers: Vec<usize> = (0..n).filter(|&p| moving[p]).collect();
     if movers.is_empty() {
         return;
@@ -183,6 +248,22 @@ pub fn fill_static(values: &mut [f32], t: usize, h: usize, w: usize) {
     }
 }
 
+/// Which of the n points of normalised frames ever move (`STATIC_BELOW`).
+fn moving_points(values: &[f32], t: usize, n: usize) -> Vec<bool> {
+    (0..n).map(|p| (0..t).any(|k| values[(k * 3) * n + p].hypot(values[(k * 3 + 1) * n + p]) >= STATIC_BELOW)).collect()
+}
+
+/// The points whose centroid `end_point` follows: the moving ones, or every point when none moves.
+fn end_points_of(values: &[f32], t: usize, n: usize) -> Vec<usize> {
+    let moving = moving_points(values, t, n);
+    let points: Vec<usize> = (0..n).filter(|&p| moving[p]).collect();
+    if points.is_empty() {
+        (0..n).collect()
+    } else {
+        points
+    }
+}
+
 /// A flow as the autoencoder trains on it: `normalise_flow`, then
 /// `fill_static` when the config asks for it.
 pub fn training_frames(flow: &Flow, size: usize, fill: bool) -> Vec<f32> {
@@ -191,6 +272,58 @@ pub fn training_frames(flow: &Flow, size: usize, fill: bool) -> Vec<f32> {
         fill_static(&mut v, flow.t, flow.h, flow.w);
     }
     v
+}
+
+/// Where the moving points of a flow end: the centroid of their last-frame
+/// positions, (u, v) in [-1, 1], from normalised frames ([T, 3, H, W], as
+/// the denoiser learns them: after `fill_static` when the config fills)
+/// and the frame-0 keypoints in pixels. Moving as in `fill_static`; every
+/// point when none moves. The end-point head's target.
+pub fn end_point(values: &[f32], keypoints: &[[f32; 2]], t: usize, h: usize, w: usize, size: usize) -> [f32; 2] {
+    let n = h * w;
+    let points = end_points_of(values, t, n);
+    let scale = DISPLACEMENT_RANGE * size as f32;
+    let last = (t - 1) * 3 * n;
+    let mut sum = [0f32; 2];
+    for &p in &points {
+        for c in 0..2 {
+            sum[c] += keypoints[p][c] + values[last + c * n + p] * scale;
+        }
+    }
+    let m = points.len() as f32;
+    [sum[0] / m / size as f32 * 2.0 - 1.0, sum[1] / m / size as f32 * 2.0 - 1.0]
+}
+
+/// Moves the moving points of normalised frames ([T, 3, H, W]) so that
+/// `end_point` becomes `end`: each frame takes the shift times the
+/// centroid's progress from its first frame along its net displacement (0
+/// at the start, 1 at the end; the frame's share of the episode when the
+/// centroid ends where it began), so the path keeps its timing and only its
+/// goal moves.
+pub fn anchor_end(values: &mut [f32], keypoints: &[[f32; 2]], end: [f32; 2], [t, h, w]: [usize; 3], size: usize) {
+    let n = h * w;
+    let now = end_point(values, keypoints, t, h, w, size);
+    let points = end_points_of(values, t, n);
+    // [-1, 1] image units to displacement units (a quarter of the image).
+    let to_flow = 0.5 / DISPLACEMENT_RANGE;
+    let shift = [(end[0] - now[0]) * to_flow, (end[1] - now[1]) * to_flow];
+    let centroid = |k: usize, c: usize| points.iter().map(|&p| values[(k * 3 + c) * n + p]).sum::<f32>() / points.len() as f32;
+    let path: Vec<[f32; 2]> = (0..t).map(|k| [centroid(k, 0), centroid(k, 1)]).collect();
+    let net = [path[t - 1][0] - path[0][0], path[t - 1][1] - path[0][1]];
+    let length2 = net[0] * net[0] + net[1] * net[1];
+    for (k, c) in path.iter().enumerate() {
+        let moved = [c[0] - path[0][0], c[1] - path[0][1]];
+        let progress = if length2 > STATIC_BELOW * STATIC_BELOW {
+            ((moved[0] * net[0] + moved[1] * net[1]) / length2).clamp(0.0, 1.0)
+        } else {
+            k as f32 / (t - 1).max(1) as f32
+        };
+        for &p in &points {
+            for (axis, s) in shift.iter().enumerate() {
+                values[(k * 3 + axis) * n + p] += s * progress;
+            }
+        }
+    }
 }
 
 /// The inverse of `normalise_flow`, from [T, 3, H, W] values and the
@@ -233,10 +366,24 @@ impl Denoiser {
 
     /// The context with one part's tokens zeroed (`None`: all of it).
     pub fn context_without(&self, conds: &[&Condition], grid_w: usize, drop: Option<ConditionPart>, device: &Device) -> Tensor<3> {
+        self.condition(conds, grid_w, drop, device).tokens
+    }
+
+    /// Everything the UNet is conditioned on, with one part left out
+    /// (`None`: all of it). The end-point head's guess enters the embedding
+    /// as data, so the denoiser's loss does not train the head; the guess
+    /// comes from the first frame, so leaving the image out zeroes it too.
+    pub fn condition(&self, conds: &[&Condition], grid_w: usize, drop: Option<ConditionPart>, device: &Device) -> Conditions {
         let images = Tensor::cat(conds.iter().map(|c| image_tensor(&c.image, c.size, device)).collect(), 0);
         let texts: Vec<&str> = conds.iter().map(|c| c.text.as_str()).collect();
         let points: Vec<Vec<[f32; 2]>> = conds.iter().map(|c| normalise_points(&c.keypoints, c.size)).collect();
         let c = &self.conditioning;
+        let mut end = c.predict_end(images.clone());
+        let mut embedding = end.as_ref().and_then(|end| {
+            let values: Vec<f32> = end.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 end points");
+            let ends: Vec<[f32; 2]> = values.chunks_exact(2).map(|p| [p[0], p[1]]).collect();
+            c.end_embedding(&ends, &points, device)
+        });
         let mut parts = [c.encode_text(&texts, device), c.encode_image(images), c.encode_keypoints(&points, grid_w, device)];
         if let Some(d) = drop {
             let i = match d {
@@ -245,8 +392,12 @@ impl Denoiser {
                 ConditionPart::Keypoints => 2,
             };
             parts[i] = parts[i].zeros_like();
+            if d == ConditionPart::Image {
+                embedding = embedding.map(|e| e.zeros_like());
+                end = None;
+            }
         }
-        Tensor::cat(parts.to_vec(), 1)
+        Conditions { tokens: Tensor::cat(parts.to_vec(), 1), embedding, end }
     }
 
     /// Generates a flow of `t` frames on an `h` x `w` grid with DDIM and
@@ -260,13 +411,17 @@ impl Denoiser {
         let (lh, lw) = (h >> levels, w >> levels);
         let k = sampling.samples.max(1);
         let mut x = Tensor::<5>::from_data(initial_noise([k, t, zc, lh, lw], seed), device);
-        let ctx = self.context_without(&[cond], w, sampling.drop, device);
-        let [_, m, d] = ctx.dims();
-        let ctx = ctx.expand([k, m, d]);
+        let conditions = self.condition(&[cond], w, sampling.drop, device);
+        let [_, m, d] = conditions.tokens.dims();
+        let ctx = conditions.tokens.expand([k, m, d]);
         let both = Tensor::cat(vec![ctx.zeros_like(), ctx], 0);
+        let embedding = conditions.embedding.clone().map(|e| {
+            let e = e.expand([k, 4 * self.unet.channels]);
+            Tensor::cat(vec![e.zeros_like(), e], 0)
+        });
         let ts = scheduler.ddim_timesteps(sampling.steps);
         for (i, &step) in ts.iter().enumerate() {
-            let out = self.unet.forward(Tensor::cat(vec![x.clone(), x.clone()], 0), &vec![step; 2 * k], both.clone(), true);
+            let out = self.unet.forward_with(Tensor::cat(vec![x.clone(), x.clone()], 0), &vec![step; 2 * k], both.clone(), embedding.clone(), true);
             let uncond = sampling.prediction.to_epsilon(&scheduler, x.clone(), out.clone().narrow(0, 0, k), step);
             let condi = sampling.prediction.to_epsilon(&scheduler, x.clone(), out.narrow(0, k, k), step);
             x = scheduler.ddim_step(x, guide(uncond, condi, sampling.guidance), step, ts.get(i + 1).copied());
@@ -278,7 +433,11 @@ impl Denoiser {
         let frames = autoencoder.decode(z.reshape([k * t, zc, lh, lw]));
         let values: Vec<f32> = frames.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 frames");
         let per = t * 3 * h * w;
-        let mean: Vec<f32> = (0..per).map(|j| (0..k).map(|s| values[s * per + j]).sum::<f32>() / k as f32).collect();
+        let mut mean: Vec<f32> = (0..per).map(|j| (0..k).map(|s| values[s * per + j]).sum::<f32>() / k as f32).collect();
+        if let (true, Some(end)) = (sampling.end_anchor, &conditions.end) {
+            let e: Vec<f32> = end.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 end point");
+            anchor_end(&mut mean, &cond.keypoints, [e[0], e[1]], [t, h, w], cond.size);
+        }
         denormalise_flow(&mean, &cond.keypoints, t, h, w, cond.size)
     }
 }
@@ -326,6 +485,25 @@ mod tests {
         let mut still = vec![0f32; 2 * 3 * 3];
         fill_static(&mut still, 2, 1, 3);
         assert!(still.iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn the_anchor_moves_only_the_moving_points_and_in_step_with_them() {
+        // A 1 x 2 grid over 3 frames at 64 px: point 0 moves 0.2 then 0.4 units right, point 1 stays.
+        let mut v = vec![0f32; 3 * 3 * 2];
+        v[3 * 2] = 0.2;
+        v[6 * 2] = 0.4;
+        let keypoints = [[10.0, 20.0], [40.0, 20.0]];
+        let before = end_point(&v, &keypoints, 3, 1, 2, 64);
+        assert!((before[0] - ((10.0 + 0.4 * 16.0) / 64.0 * 2.0 - 1.0)).abs() < 1e-6, "{before:?}");
+        let target = [before[0] + 0.1, before[1] - 0.05];
+        anchor_end(&mut v, &keypoints, target, [3, 1, 2], 64);
+        let after = end_point(&v, &keypoints, 3, 1, 2, 64);
+        assert!((after[0] - target[0]).abs() < 1e-5 && (after[1] - target[1]).abs() < 1e-5, "{after:?} against {target:?}");
+        // 0.1 image units are 0.2 displacement units; half of it at the half-way frame.
+        assert!((v[3 * 2] - 0.3).abs() < 1e-5 && (v[4 * 2] + 0.05).abs() < 1e-5, "frame 1: {:?}", &v[6..10]);
+        assert_eq!((v[0], v[2]), (0.0, 0.0), "frame 0 stays");
+        assert!((0..3).all(|k| v[k * 6 + 1] == 0.0 && v[k * 6 + 3] == 0.0), "the static point stays");
     }
 
     #[test]

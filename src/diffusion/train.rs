@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
 
+use super::model::end_point;
 use super::{training_frames, Autoencoder, Condition, Denoiser, FlowModelConfig, LatentSpace, Prediction, Scheduler};
 use crate::data::{Dataset, FlowSample};
 use crate::io::{write_state, Report, RunDir};
@@ -242,6 +243,8 @@ struct Data {
     samples: Vec<FlowSample>,
     /// Per episode: [T, 3, H, W] normalised values.
     frames: Vec<Vec<f32>>,
+    /// Per episode: where its moving points end, (u, v) in [-1, 1].
+    ends: Vec<[f32; 2]>,
     t: usize,
     h: usize,
     w: usize,
@@ -251,8 +254,16 @@ impl Data {
     fn load(ds: &Dataset, indices: &[usize], fill: bool) -> Result<Self> {
         let samples: Vec<FlowSample> = indices.iter().map(|&i| ds.sample(i)).collect::<Result<_>>()?;
         let m = &ds.manifest;
-        let frames = samples.iter().map(|s| training_frames(&s.flow, s.size, fill)).collect();
-        Ok(Self { samples, frames, t: m.t, h: m.h, w: m.w })
+        let frames: Vec<Vec<f32>> = samples.iter().map(|s| training_frames(&s.flow, s.size, fill)).collect();
+        let ends = samples
+            .iter()
+            .zip(&frames)
+            .map(|(s, f)| {
+                let keypoints: Vec<[f32; 2]> = s.keypoints.chunks(2).map(|p| [p[0], p[1]]).collect();
+                end_point(f, &keypoints, m.t, m.h, m.w, s.size)
+            })
+            .collect();
+        Ok(Self { samples, frames, ends, t: m.t, h: m.h, w: m.w })
     }
 
     fn frame_len(&self) -> usize {
@@ -678,11 +689,17 @@ impl StageRun<'_> {
             let target = prediction.target(&scheduler, z, noise, &ts);
             let conds: Vec<Condition> = eps.iter().map(|&e| self.data.condition(e)).collect();
             let refs: Vec<&Condition> = conds.iter().collect();
-            let ctx = model.context(&refs, self.data.w, &ad);
-            let b = ctx.dims()[0];
-            let ctx = ctx * Tensor::<1>::from_data(TensorData::new(keep, [b]), &ad).reshape([b, 1, 1]);
-            let pred = model.unet.forward(x_t, &ts, ctx, motion);
-            let loss = denoiser_loss(pred, target, &ts, &scheduler, prediction, self.cfg.min_snr_gamma, &ad);
+            let conditions = model.condition(&refs, self.data.w, None, &ad).masked(keep, &ad);
+            let b = refs.len();
+            let pred = model.unet.forward_with(x_t, &ts, conditions.tokens, conditions.embedding, motion);
+            let end = conditions.end;
+            let mut loss = denoiser_loss(pred, target, &ts, &scheduler, prediction, self.cfg.min_snr_gamma, &ad);
+            // The end-point head learns from its own error (the motion stage keeps the conditioning frozen).
+            if let (Some(end), false) = (end, self.s == Stage::Motion) {
+                let truth: Vec<f32> = eps.iter().flat_map(|&e| self.data.ends[e]).collect();
+                let truth = Tensor::<2>::from_data(TensorData::new(truth, [b, 2]), &ad);
+                loss = loss + (end - truth).powi_scalar(2).mean();
+            }
             let value = scalar(loss.clone());
             self.check(value, step)?;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
@@ -723,8 +740,8 @@ impl StageRun<'_> {
         let target = self.cfg.model.prediction.target(&scheduler, z, noise, &ts);
         let conds: Vec<Condition> = (0..n).map(|e| self.val.condition(e)).collect();
         let refs: Vec<&Condition> = conds.iter().collect();
-        let ctx = model.context(&refs, self.val.w, self.device);
-        Some(scalar((model.unet.forward(x_t, &ts, ctx, motion) - target).powi_scalar(2).mean()))
+        let c = model.condition(&refs, self.val.w, None, self.device);
+        Some(scalar((model.unet.forward_with(x_t, &ts, c.tokens, c.embedding, motion) - target).powi_scalar(2).mean()))
     }
 }
 
@@ -780,7 +797,7 @@ mod tests {
         let ae = AutoencoderConfig { channels: 8, levels: 2, latent_channels: 4, kl_weight: 1e-6, reconstruction: Reconstruction::L1, upsample: Default::default(), out_norm: true }.init(&device);
         let (t, h, w) = (3, 8, 8);
         let frames: Vec<Vec<f32>> = (0..2).map(|e| (0..t * 3 * h * w).map(|i| ((i * 7 + e * 13) % 17) as f32 / 8.5 - 1.0).collect()).collect();
-        let data = Data { samples: Vec::new(), frames, t, h, w };
+        let data = Data { samples: Vec::new(), frames, ends: Vec::new(), t, h, w };
         let cache = LatentCache::encode(&ae, &data, &device);
         let picks = vec![(1, vec![2, 0]), (0, vec![1, 1])];
         let got = cache.batch(&picks, &LatentSpace { scale: 0.5, mean: None }, &device);

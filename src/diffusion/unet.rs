@@ -127,10 +127,20 @@ impl UNet {
     /// the cross-attention). Without `motion`, frames are
     /// denoised independently (the spatial stage).
     pub fn forward(&self, x: Tensor<5>, t: &[usize], context: Tensor<3>, motion: bool) -> Tensor<5> {
+        self.forward_with(x, t, context, None, motion)
+    }
+
+    /// `forward` with an embedding per item ([B, 4 * channels]) added to
+    /// the timestep embedding of each of its frames.
+    pub fn forward_with(&self, x: Tensor<5>, t: &[usize], context: Tensor<3>, embedding: Option<Tensor<2>>, motion: bool) -> Tensor<5> {
         let [b, f, c, h, w] = x.dims();
         let device = x.device();
         let ts: Vec<f32> = t.iter().flat_map(|&t| std::iter::repeat_n(t as f32, f)).collect();
-        let emb = self.time_out.forward(silu(self.time_in.forward(sinusoidal_tensor(&ts, self.channels, &device))));
+        let mut emb = self.time_out.forward(silu(self.time_in.forward(sinusoidal_tensor(&ts, self.channels, &device))));
+        if let Some(e) = embedding {
+            let width = e.dims()[1];
+            emb = emb + e.unsqueeze_dim::<3>(1).expand([b, f, width]).reshape([b * f, width]);
+        }
         let mut hid = self.conv_in.forward(x.reshape([b * f, c, h, w]));
         let mut skips = Vec::new();
         for (i, level) in self.down.iter().enumerate() {
