@@ -62,7 +62,7 @@ flow:
     prediction: sample       # epsilon (the paper's) | sample (x_0) | v: what the UNet predicts
     centre_latents: true     # diffuse latents less the training mean latent (a zero prediction is the mean flow)
     samples: 1               # draws averaged per generated flow (the paper: 1)
-    end_anchor: true         # each flow's end moved to the head's guess, in step with its own progress: the flow's end 7.5 -> 2.5 px, the UR5's held-out success below (false: the flow as sampled)
+    end_anchor: true         # each flow's end moved to the head's guess, in step with its own progress: the flow's end 7.5 -> 2.5 px, the quickstart's UR5 60% -> 90% (docs/results/rl-pick-n-place.md); false: the flow as sampled
   vae: {steps: 600, lr: 2.0e-3, batch: 32}
   decoder: {steps: 200, lr: 5.0e-4, batch: 32}
   spatial: {steps: 800, lr: 5.0e-4, batch: 16}
