@@ -3,7 +3,9 @@
 //! encoder (CLIP cannot be fetched here), a patch encoder of the first RGB
 //! frame, and one token per initial keypoint (2-D sin-cos of its (u, v),
 //! then a linear layer). Their tokens, concatenated, are the context of the
-//! UNet's cross-attention.
+//! UNet's cross-attention. An optional end-point head reads from the first
+//! frame where the moving object ends; its guess joins the UNet's timestep
+//! embedding instead of the context.
 
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
