@@ -73,9 +73,14 @@ pub fn run(cfg: &crate::config::Config, label: &'static str, steps: usize, paper
             let start = Instant::now();
             for _ in 0..steps {
                 let x = Tensor::<5>::random([b, frames, z, lh, lw], Distribution::Normal(0.0, 1.0), &ad);
-                let ctx = den.context(&conds, w, &ad);
+                // As train-flow's step: the end-point head, when the config has one,
+                // conditions the UNet and (outside the motion stage) learns from its own error.
+                let c = den.condition(&conds, w, None, &ad);
                 let ts: Vec<usize> = (0..b).map(|i| 100 + i).collect();
-                let loss = (den.unet.forward(x.clone(), &ts, ctx, motion) - x).powi_scalar(2).mean();
+                let mut loss = (den.unet.forward_with(x.clone(), &ts, c.tokens, c.embedding, motion) - x).powi_scalar(2).mean();
+                if let Some(end) = c.end.filter(|_| stage != "motion") {
+                    loss = loss + end.powi_scalar(2).mean();
+                }
                 let g = GradientsParams::from_grads(loss.backward(), &den);
                 den = opt.step(1e-4, den, g);
             }

@@ -161,7 +161,7 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions,
         let draw_seed = seed.wrapping_add(j as u64);
         let t0 = Instant::now();
         if let (Some(sum), Some(end)) = (end_point_error.as_mut(), den.conditioning.predict_end(super::image_tensor(&cond.image, cond.size, &dev))) {
-            let e: Vec<f32> = end.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 end point");
+            let e = super::model::end_values(&end)[0];
             let truth = super::end_point(&super::training_frames(&sample.flow, sample.size, m.fill_static), &cond.keypoints, st.t, st.h, st.w, sample.size);
             let half = sample.size as f64 / 2.0;
             *sum += ((e[0] - truth[0]) as f64).hypot((e[1] - truth[1]) as f64) * half / n;

@@ -281,11 +281,15 @@ pub fn training_frames(flow: &Flow, size: usize, fill: bool) -> Vec<f32> {
 /// point when none moves. The end-point head's target.
 pub fn end_point(values: &[f32], keypoints: &[[f32; 2]], t: usize, h: usize, w: usize, size: usize) -> [f32; 2] {
     let n = h * w;
-    let points = end_points_of(values, t, n);
+    centroid_end(values, keypoints, &end_points_of(values, t, n), t, n, size)
+}
+
+/// The last-frame centroid of `points`, (u, v) in [-1, 1] (`end_point`'s sum).
+fn centroid_end(values: &[f32], keypoints: &[[f32; 2]], points: &[usize], t: usize, n: usize, size: usize) -> [f32; 2] {
     let scale = DISPLACEMENT_RANGE * size as f32;
     let last = (t - 1) * 3 * n;
     let mut sum = [0f32; 2];
-    for &p in &points {
+    for &p in points {
         for c in 0..2 {
             sum[c] += keypoints[p][c] + values[last + c * n + p] * scale;
         }
@@ -302,8 +306,8 @@ pub fn end_point(values: &[f32], keypoints: &[[f32; 2]], t: usize, h: usize, w: 
 /// goal moves.
 pub fn anchor_end(values: &mut [f32], keypoints: &[[f32; 2]], end: [f32; 2], [t, h, w]: [usize; 3], size: usize) {
     let n = h * w;
-    let now = end_point(values, keypoints, t, h, w, size);
     let points = end_points_of(values, t, n);
+    let now = centroid_end(values, keypoints, &points, t, n, size);
     // [-1, 1] image units to displacement units (a quarter of the image).
     let to_flow = 0.5 / DISPLACEMENT_RANGE;
     let shift = [(end[0] - now[0]) * to_flow, (end[1] - now[1]) * to_flow];
@@ -379,11 +383,7 @@ impl Denoiser {
         let points: Vec<Vec<[f32; 2]>> = conds.iter().map(|c| normalise_points(&c.keypoints, c.size)).collect();
         let c = &self.conditioning;
         let mut end = c.predict_end(images.clone());
-        let mut embedding = end.as_ref().and_then(|end| {
-            let values: Vec<f32> = end.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 end points");
-            let ends: Vec<[f32; 2]> = values.chunks_exact(2).map(|p| [p[0], p[1]]).collect();
-            c.end_embedding(&ends, &points, device)
-        });
+        let mut embedding = end.as_ref().and_then(|end| c.end_embedding(&end_values(end), &points, device));
         let mut parts = [c.encode_text(&texts, device), c.encode_image(images), c.encode_keypoints(&points, grid_w, device)];
         if let Some(d) = drop {
             let i = match d {
@@ -416,7 +416,8 @@ impl Denoiser {
         let ctx = conditions.tokens.expand([k, m, d]);
         let both = Tensor::cat(vec![ctx.zeros_like(), ctx], 0);
         let embedding = conditions.embedding.clone().map(|e| {
-            let e = e.expand([k, 4 * self.unet.channels]);
+            let [_, width] = e.dims();
+            let e = e.expand([k, width]);
             Tensor::cat(vec![e.zeros_like(), e], 0)
         });
         let ts = scheduler.ddim_timesteps(sampling.steps);
@@ -435,11 +436,16 @@ impl Denoiser {
         let per = t * 3 * h * w;
         let mut mean: Vec<f32> = (0..per).map(|j| (0..k).map(|s| values[s * per + j]).sum::<f32>() / k as f32).collect();
         if let (true, Some(end)) = (sampling.end_anchor, &conditions.end) {
-            let e: Vec<f32> = end.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 end point");
-            anchor_end(&mut mean, &cond.keypoints, [e[0], e[1]], [t, h, w], cond.size);
+            anchor_end(&mut mean, &cond.keypoints, end_values(end)[0], [t, h, w], cond.size);
         }
         denormalise_flow(&mean, &cond.keypoints, t, h, w, cond.size)
     }
+}
+
+/// The end-point head's guesses [B, 2] as (u, v) pairs on the CPU.
+pub(super) fn end_values(end: &Tensor<2>) -> Vec<[f32; 2]> {
+    let values: Vec<f32> = end.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 end points");
+    values.chunks_exact(2).map(|p| [p[0], p[1]]).collect()
 }
 
 /// The sampler's starting noise for `seed`: N(0, 1) drawn from a stream of

@@ -692,10 +692,9 @@ impl StageRun<'_> {
             let conditions = model.condition(&refs, self.data.w, None, &ad).masked(keep, &ad);
             let b = refs.len();
             let pred = model.unet.forward_with(x_t, &ts, conditions.tokens, conditions.embedding, motion);
-            let end = conditions.end;
             let mut loss = denoiser_loss(pred, target, &ts, &scheduler, prediction, self.cfg.min_snr_gamma, &ad);
             // The end-point head learns from its own error (the motion stage keeps the conditioning frozen).
-            if let (Some(end), false) = (end, self.s == Stage::Motion) {
+            if let Some(end) = conditions.end.filter(|_| self.s != Stage::Motion) {
                 let truth: Vec<f32> = eps.iter().flat_map(|&e| self.data.ends[e]).collect();
                 let truth = Tensor::<2>::from_data(TensorData::new(truth, [b, 2]), &ad);
                 loss = loss + (end - truth).powi_scalar(2).mean();
