@@ -78,6 +78,24 @@ fn the_sampler_gives_a_flow_of_the_asked_shape_and_repeats_with_its_seed() {
     }
 }
 
+/// A guidance scale of 1 runs the conditional model alone; it must give the
+/// flow that the guided sampler gives at a scale next to 1, and another
+/// scale must give another flow.
+#[test]
+fn guidance_one_samples_the_conditional_model_alone() {
+    let _serial = serial();
+    let dev = device(ComputeDevice::Flex, 2).unwrap();
+    let cfg = tiny();
+    let ae = cfg.init_autoencoder(&dev);
+    let den = cfg.init_denoiser(16, &dev);
+    let at = |g: f32| den.generate(&ae, &condition(), [5, 8, 8], &space(), &Sampling { guidance: g, ..Sampling::of(&cfg) }, 9, &dev);
+    let alone = at(1.0);
+    let guided = at(1.0 + f32::EPSILON);
+    let largest = alone.data.iter().zip(&guided.data).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(largest < 1e-3, "conditional-only and guided at ~1 differ by {largest}");
+    assert_ne!(at(2.0), alone);
+}
+
 /// With centred latents, the latent the sampler ends on is moved by the
 /// training mean before decoding: a mean of zero changes nothing, another
 /// mean moves the flow.

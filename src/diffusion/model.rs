@@ -414,18 +414,30 @@ impl Denoiser {
         let conditions = self.condition(&[cond], w, sampling.drop, device);
         let [_, m, d] = conditions.tokens.dims();
         let ctx = conditions.tokens.expand([k, m, d]);
-        let both = Tensor::cat(vec![ctx.zeros_like(), ctx], 0);
         let embedding = conditions.embedding.clone().map(|e| {
             let [_, width] = e.dims();
-            let e = e.expand([k, width]);
-            Tensor::cat(vec![e.zeros_like(), e], 0)
+            e.expand([k, width])
         });
         let ts = scheduler.ddim_timesteps(sampling.steps);
+        // A scale of 1 is the conditional model alone: its unconditional
+        // half would be computed only to cancel, so it is not run.
+        let unguided = sampling.guidance == 1.0;
+        let (ctx, embedding) = if unguided {
+            (ctx, embedding)
+        } else {
+            (Tensor::cat(vec![ctx.zeros_like(), ctx], 0), embedding.map(|e| Tensor::cat(vec![e.zeros_like(), e], 0)))
+        };
         for (i, &step) in ts.iter().enumerate() {
-            let out = self.unet.forward_with(Tensor::cat(vec![x.clone(), x.clone()], 0), &vec![step; 2 * k], both.clone(), embedding.clone(), true);
-            let uncond = sampling.prediction.to_epsilon(&scheduler, x.clone(), out.clone().narrow(0, 0, k), step);
-            let condi = sampling.prediction.to_epsilon(&scheduler, x.clone(), out.narrow(0, k, k), step);
-            x = scheduler.ddim_step(x, guide(uncond, condi, sampling.guidance), step, ts.get(i + 1).copied());
+            let eps = if unguided {
+                let out = self.unet.forward_with(x.clone(), &vec![step; k], ctx.clone(), embedding.clone(), true);
+                sampling.prediction.to_epsilon(&scheduler, x.clone(), out, step)
+            } else {
+                let out = self.unet.forward_with(Tensor::cat(vec![x.clone(), x.clone()], 0), &vec![step; 2 * k], ctx.clone(), embedding.clone(), true);
+                let uncond = sampling.prediction.to_epsilon(&scheduler, x.clone(), out.clone().narrow(0, 0, k), step);
+                let condi = sampling.prediction.to_epsilon(&scheduler, x.clone(), out.narrow(0, k, k), step);
+                guide(uncond, condi, sampling.guidance)
+            };
+            x = scheduler.ddim_step(x, eps, step, ts.get(i + 1).copied());
         }
         let mut z = x.div_scalar(space.scale);
         if let Some(mean) = &space.mean {
