@@ -54,7 +54,7 @@ flow:
       # patch tokens alone never located the plate (docs/results/flow-model.md). false: the paper's.
       end_point: true
     ddim_steps: 25
-    guidance: 3.0
+    guidance: 1.0            # classifier-free guidance scale; 1: the conditional model alone (half the sampling work). With the head and anchor, held-out ADE 3.66 px at 1 against 4.34 at 3 (docs/results/flow-model.md); the paper: 8
     fill_static: true        # static points take the nearest moving point's motion in training (a smooth field for the autoencoder)
     # Two departures from the paper's diffusion (epsilon, uncentred): on this config's
     # 25 held-out episodes (8-channel autoencoder) they take the ADE from 9.83 to 5.65 px in the same time

@@ -249,10 +249,12 @@ mod tests {
         let quickstart = Config::quickstart();
         assert_eq!(pnp.rl.demo_episodes, 0);
         assert!(!pnp.flow.model.conditioning.end_point && !pnp.flow.model.end_anchor);
+        assert_eq!(pnp.flow.model.guidance, 3.0);
         let rl = crate::rl::RlConfig { demo_episodes: quickstart.rl.demo_episodes, ..pnp.rl.clone() };
         let mut flow = pnp.flow.clone();
         flow.model.conditioning.end_point = quickstart.flow.model.conditioning.end_point;
         flow.model.end_anchor = quickstart.flow.model.end_anchor;
+        flow.model.guidance = quickstart.flow.model.guidance;
         assert_eq!(Config { envs: quickstart.envs.clone(), rl, flow, ..pnp.clone() }, quickstart);
         assert_eq!(pnp.envs.robot, crate::robots::RobotKind::Ur5);
     }

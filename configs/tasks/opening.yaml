@@ -11,3 +11,4 @@ set:
   rl.demo_episodes: 0   # the paper's learner (the quickstart keeps expert episodes in its replay, a departure)
   flow.model.conditioning.end_point: false   # the flow model as the table's cells were measured (the quickstart adds an end-point head)
   flow.model.end_anchor: false
+  flow.model.guidance: 3.0                   # the table's cells were sampled at 3 (the quickstart now samples at 1)

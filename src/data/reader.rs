@@ -26,6 +26,13 @@ pub struct FlowSample {
     pub filtered_indices: Vec<i64>,
 }
 
+impl FlowSample {
+    /// The first-frame keypoints as (u, v) pairs, the form a flow condition takes.
+    pub fn keypoint_pairs(&self) -> Vec<[f32; 2]> {
+        self.keypoints.chunks_exact(2).map(|p| [p[0], p[1]]).collect()
+    }
+}
+
 impl Dataset {
     pub fn open(dir: impl AsRef<Path>) -> Result<Self> {
         let dir = dir.as_ref().to_path_buf();

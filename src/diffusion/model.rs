@@ -156,6 +156,9 @@ impl FlowModelConfig {
         if self.fill_static {
             d.push("`flow.model.fill_static`: static points take the nearest moving point's motion in training".into());
         }
+        if self.guidance != 8.0 {
+            d.push(format!("`flow.model.guidance: {}`: the classifier-free guidance scale (the paper's: 8)", self.guidance));
+        }
         if self.samples > 1 {
             d.push(format!("`flow.model.samples: {}`: draws averaged per flow (the paper: one)", self.samples));
         }

@@ -258,10 +258,7 @@ impl Data {
         let ends = samples
             .iter()
             .zip(&frames)
-            .map(|(s, f)| {
-                let keypoints: Vec<[f32; 2]> = s.keypoints.chunks(2).map(|p| [p[0], p[1]]).collect();
-                end_point(f, &keypoints, m.t, m.h, m.w, s.size)
-            })
+            .map(|(s, f)| end_point(f, &s.keypoint_pairs(), m.t, m.h, m.w, s.size))
             .collect();
         Ok(Self { samples, frames, ends, t: m.t, h: m.h, w: m.w })
     }
@@ -283,7 +280,7 @@ impl Data {
             text: s.entry.text.clone(),
             image: s.first_frame.clone(),
             size: s.size,
-            keypoints: s.keypoints.chunks(2).map(|p| [p[0], p[1]]).collect(),
+            keypoints: s.keypoint_pairs(),
         }
     }
 }
