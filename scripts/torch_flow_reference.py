@@ -13,9 +13,10 @@ and the seconds per generated flow. Optional; never part of the tests.
   with its motion modules; the spatial base and the conditioning frozen (only
   the motion modules and the LoRA adapters train), as genflow's trainer does.
 - joint: the same sequences with everything trained.
-- generate: one flow of 32 frames, 25 DDIM steps with classifier-free
-  guidance 3.0 (the unconditional and conditional branch as one batch of 2),
-  then the decoder.
+- generate: one flow of 32 frames, 25 DDIM steps with the quickstart's
+  classifier-free guidance scale (`--guidance`, default 1.0: the conditional
+  branch alone, as genflow samples at 1; another scale runs the
+  unconditional and conditional branch as one batch of 2), then the decoder.
 
 The denoiser stages' step is train.rs's: epsilon target, x_t from the
 scaled-linear schedule at random timesteps, the condition dropped with
@@ -50,7 +51,7 @@ T, GRID_H, GRID_W, SIZE = 32, 32, 32, 128
 AE = dict(channels=16, levels=3, latent_channels=4, kl_weight=1.0e-6)
 UNET = dict(channels=32, multipliers=(1, 2), heads=4, motion_heads=4, lora_rank=8, lora_alpha=8.0)
 COND = dict(dim=64, vocab=512, max_words=12, patch=16, keypoint_stride=4)
-DDIM_STEPS, GUIDANCE = 25, 3.0
+DDIM_STEPS = 25
 STAGES = dict(vae=(2.0e-3, 32), spatial=(5.0e-4, 16), motion=(3.0e-4, 4), joint=(3.0e-4, 4))
 WEIGHT_DECAY, BETAS, EPSILON, COND_DROP = 1.0e-2, (0.9, 0.999), 1.0e-8, 0.1
 TEXT = "Put the red mug onto the green plate."
@@ -525,8 +526,8 @@ def bench_denoiser(stage, steps, warmup, scheduler, cond):
 
 
 @torch.inference_mode()
-def generate(ae, den, cond, scheduler, k=1):
-    """Denoiser::generate with one sample: DDIM, guidance as one batch of 2, then the decoder."""
+def generate(ae, den, cond, scheduler, guidance, k=1):
+    """Denoiser::generate with one sample: DDIM, guidance as one batch of 2 (the conditional branch alone at 1), then the decoder."""
     zc, levels = AE["latent_channels"], AE["levels"]
     lh, lw = GRID_H >> levels, GRID_W >> levels
     x = torch.randn(k, T, zc, lh, lw)
@@ -534,9 +535,12 @@ def generate(ae, den, cond, scheduler, k=1):
     both = torch.cat([torch.zeros_like(ctx), ctx])
     ts = scheduler.ddim_timesteps(DDIM_STEPS)
     for i, t in enumerate(ts):
-        out = den.unet(torch.cat([x, x]), [t] * (2 * k), both, True)
-        uncond, condi = out[:k], out[k:]
-        eps = uncond + (condi - uncond) * GUIDANCE
+        if guidance == 1.0:
+            eps = den.unet(x, [t] * k, ctx, True)
+        else:
+            out = den.unet(torch.cat([x, x]), [t] * (2 * k), both, True)
+            uncond, condi = out[:k], out[k:]
+            eps = uncond + (condi - uncond) * guidance
         x = scheduler.ddim_step(x, eps, t, ts[i + 1] if i + 1 < len(ts) else None)
     frames = ae.decode(x.reshape(k * T, zc, lh, lw)).reshape(k, T, 3, GRID_H * GRID_W).mean(0).numpy()
     # model::denormalise_flow: displacements back to pixels, visibility > 0.
@@ -545,12 +549,12 @@ def generate(ae, den, cond, scheduler, k=1):
     return np.stack([kp[:, 0] + frames[:, 0] * scale, kp[:, 1] + frames[:, 1] * scale, (frames[:, 2] > 0).astype(np.float32)])
 
 
-def bench_generate(warmup, scheduler, cond):
+def bench_generate(warmup, scheduler, cond, guidance):
     ae, den = Autoencoder(**AE).eval(), Denoiser(SIZE).eval()
     for _ in range(warmup):
-        generate(ae, den, cond, scheduler)
+        generate(ae, den, cond, scheduler, guidance)
     t0 = time.perf_counter()
-    generate(ae, den, cond, scheduler)
+    generate(ae, den, cond, scheduler, guidance)
     return time.perf_counter() - t0
 
 
@@ -574,6 +578,7 @@ def main():
     ap.add_argument("--sdpa", action="store_true", help="F.scaled_dot_product_attention instead of the explicit softmax(q k^T) v")
     ap.add_argument("--ae-channels", type=int, default=AE["channels"], help="the autoencoder's first-level width (genflow: flow.model.autoencoder.channels)")
     ap.add_argument("--upsample", choices=["transposed", "nearest"], default="transposed", help="the decoder's upsampling (genflow: flow.model.autoencoder.upsample)")
+    ap.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance scale of the generated flow (genflow: flow.model.guidance; 1: the conditional branch alone)")
     ap.add_argument("--count", action="store_true", help="print the parameter counts and exit")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -595,7 +600,7 @@ def main():
             b, rate = bench_vae(args.steps, args.warmup) if stage == "vae" else bench_denoiser(stage, args.steps, args.warmup, scheduler, cond)
             print(f"{'quickstart':<11} {stage:<8} {b:>5} {rate:>10.3f}", flush=True)
         if "generate" in args.stages:
-            secs = bench_generate(args.warmup, scheduler, cond)
+            secs = bench_generate(args.warmup, scheduler, cond, args.guidance)
             print(f"quickstart: {secs:.2f} s per generated flow (DDIM)", flush=True)
 
 
