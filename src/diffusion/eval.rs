@@ -156,7 +156,7 @@ pub fn evaluate(checkpoint: &Path, dataset: &Path, seed: u64, opts: EvalOptions,
     let mut end_point_error = den.conditioning.end_point.as_ref().map(|_| 0.0);
     for (j, &i) in held.iter().enumerate() {
         let sample = ds.sample(i)?;
-        let cond = Condition { text: sample.entry.text.clone(), image: sample.first_frame.clone(), size: sample.size, keypoints: sample.keypoint_pairs() };
+        let cond = Condition::of(&sample);
         let pts: Vec<usize> = sample.filtered_indices.iter().map(|&p| p as usize).collect();
         let draw_seed = seed.wrapping_add(j as u64);
         let t0 = Instant::now();

@@ -193,6 +193,13 @@ pub struct Condition {
     pub keypoints: Vec<[f32; 2]>,
 }
 
+impl Condition {
+    /// A dataset episode's condition: its text, first frame and keypoints.
+    pub fn of(sample: &crate::data::FlowSample) -> Self {
+        Self { text: sample.entry.text.clone(), image: sample.first_frame.clone(), size: sample.size, keypoints: sample.keypoint_pairs() }
+    }
+}
+
 /// Displacements up to this fraction of the image size map to [-1, 1].
 const DISPLACEMENT_RANGE: f32 = 0.25;
 

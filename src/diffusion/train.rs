@@ -275,13 +275,7 @@ impl Data {
     }
 
     fn condition(&self, e: usize) -> Condition {
-        let s = &self.samples[e];
-        Condition {
-            text: s.entry.text.clone(),
-            image: s.first_frame.clone(),
-            size: s.size,
-            keypoints: s.keypoint_pairs(),
-        }
+        Condition::of(&self.samples[e])
     }
 }
 
