@@ -455,6 +455,9 @@ enum BenchCommand {
         /// Also time the paper-sized model (slow on a CPU).
         #[arg(long)]
         paper: bool,
+        /// Time only these parts (repeatable; default: all), e.g. to profile one.
+        #[arg(long, value_enum)]
+        stage: Vec<genflow::bench::flow::FlowBenchStage>,
     },
     /// DrQ-v2 updates/s at the quickstart and paper sizes, env steps/s with the reward.
     Rl {
@@ -635,9 +638,9 @@ fn run(cli: Cli) -> Result<()> {
                     let r = resolve(&cfg, &env);
                     commands::bench::sim(&r.task, r.robot, seconds, cfg.collect.render, common.json).map(|_| ())
                 }
-                BenchCommand::Flow { steps, paper } => {
+                BenchCommand::Flow { steps, paper, stage } => {
                     let label = if common.config.is_some() || !common.sets.is_empty() { "config" } else { "quickstart" };
-                    commands::bench::flow(&cfg, label, steps, paper, common.json).map(|_| ())
+                    commands::bench::flow(&cfg, label, steps, paper, &stage, common.json).map(|_| ())
                 }
                 BenchCommand::Rl { seconds, flow_checkpoint } => {
                     let mut r = cfg.rl.clone();

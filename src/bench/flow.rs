@@ -14,6 +14,17 @@ pub struct FlowBenchRow {
     pub steps_per_s: f64,
 }
 
+/// A part of the flow model's bench, to time (or profile) one alone.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FlowBenchStage {
+    Vae,
+    Spatial,
+    Motion,
+    Joint,
+    /// One generated flow (DDIM sampling).
+    Generate,
+}
+
 #[derive(Serialize)]
 pub struct FlowBench {
     pub training: Vec<FlowBenchRow>,
@@ -24,8 +35,9 @@ pub struct FlowBench {
 /// Training steps/s of each stage and seconds per
 /// generated flow, at the given config's sizes (the quickstart's unless
 /// `--config`/`--set` say otherwise) and, with `paper`, the paper's, on
-/// synthetic batches of the right shapes.
-pub fn run(cfg: &crate::config::Config, label: &'static str, steps: usize, paper: bool) -> Result<FlowBench> {
+/// synthetic batches of the right shapes. `only` empty: every stage.
+pub fn run(cfg: &crate::config::Config, label: &'static str, steps: usize, paper: bool, only: &[FlowBenchStage]) -> Result<FlowBench> {
+    let timed = |s: FlowBenchStage| only.is_empty() || only.contains(&s);
     use burn::module::Module;
     use burn::optim::{AdamWConfig, GradientsParams};
     use burn::tensor::{Distribution, Tensor};
@@ -47,22 +59,27 @@ pub fn run(cfg: &crate::config::Config, label: &'static str, steps: usize, paper
             size,
             keypoints: (0..h * w).map(|i| [(i % w) as f32, (i / w) as f32]).collect(),
         };
-        // Autoencoder.
-        let mut ae = m.init_autoencoder(&ad);
-        let mut opt = AdamWConfig::new().init();
-        let b = cfg.flow.vae.batch;
-        let x = Tensor::<4>::random([b, 3, h, w], Distribution::Uniform(-1.0, 1.0), &ad);
-        let start = Instant::now();
-        for _ in 0..steps {
-            let (loss, _) = ae.loss(x.clone(), &m.autoencoder);
-            let g = GradientsParams::from_grads(loss.backward(), &ae);
-            ae = opt.step(1e-4, ae, g);
+        if timed(FlowBenchStage::Vae) {
+            let mut ae = m.init_autoencoder(&ad);
+            let mut opt = AdamWConfig::new().init();
+            let b = cfg.flow.vae.batch;
+            let x = Tensor::<4>::random([b, 3, h, w], Distribution::Uniform(-1.0, 1.0), &ad);
+            let start = Instant::now();
+            for _ in 0..steps {
+                let (loss, _) = ae.loss(x.clone(), &m.autoencoder);
+                let g = GradientsParams::from_grads(loss.backward(), &ae);
+                ae = opt.step(1e-4, ae, g);
+            }
+            out.training.push(FlowBenchRow { config: name, stage: "vae", batch: b, steps_per_s: rate(steps, start) });
         }
-        out.training.push(FlowBenchRow { config: name, stage: "vae", batch: b, steps_per_s: rate(steps, start) });
         // Denoiser: single frames (spatial), sequences with the spatial base
         // frozen (motion), and sequences with everything trained (joint).
-        let stages = [("spatial", 1, false, cfg.flow.spatial.batch), ("motion", t, true, cfg.flow.motion.batch), ("joint", t, true, cfg.flow.joint.batch)];
-        for (stage, frames, motion, b) in stages {
+        let stages = [
+            (FlowBenchStage::Spatial, "spatial", 1, false, cfg.flow.spatial.batch),
+            (FlowBenchStage::Motion, "motion", t, true, cfg.flow.motion.batch),
+            (FlowBenchStage::Joint, "joint", t, true, cfg.flow.joint.batch),
+        ];
+        for (_, stage, frames, motion, b) in stages.into_iter().filter(|s| timed(s.0)) {
             let mut den = m.init_denoiser(size, &ad);
             if stage == "motion" {
                 den.unet = den.unet.freeze_spatial();
@@ -85,6 +102,9 @@ pub fn run(cfg: &crate::config::Config, label: &'static str, steps: usize, paper
                 den = opt.step(1e-4, den, g);
             }
             out.training.push(FlowBenchRow { config: name, stage, batch: b, steps_per_s: rate(steps, start) });
+        }
+        if !timed(FlowBenchStage::Generate) {
+            continue;
         }
         let (ae, den) = (m.init_autoencoder(&dev), m.init_denoiser(size, &dev));
         let start = Instant::now();

@@ -41,8 +41,8 @@ pub fn collect(cfg: &crate::config::Config, episodes: usize, sizes: &[usize], js
     Ok(rows)
 }
 
-pub fn flow(cfg: &crate::config::Config, label: &'static str, steps: usize, paper: bool, json: bool) -> Result<FlowBench> {
-    let out = crate::bench::flow::run(cfg, label, steps, paper)?;
+pub fn flow(cfg: &crate::config::Config, label: &'static str, steps: usize, paper: bool, only: &[crate::bench::flow::FlowBenchStage], json: bool) -> Result<FlowBench> {
+    let out = crate::bench::flow::run(cfg, label, steps, paper, only)?;
     emit(&out, json, |o| {
         let mut s = format!("{:<11} {:<8} {:>5} {:>10}\n", "config", "stage", "batch", "steps/s");
         for r in &o.training {
