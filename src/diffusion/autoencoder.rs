@@ -10,7 +10,7 @@ use burn::tensor::activation::silu;
 use burn::tensor::{Device, Distribution, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::nn::{conv3x3, group_norm, ResBlock};
+use crate::nn::{conv2d, conv3x3, conv_transpose2d, group_norm, ResBlock};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -139,11 +139,11 @@ impl AutoencoderConfig {
 impl Encoder {
     /// [B, 3, H, W] -> (mean, logvar), each [B, z, H / 2^levels, W / 2^levels].
     pub fn forward(&self, x: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
-        let mut h = self.conv_in.forward(x);
+        let mut h = conv2d(&self.conv_in, x);
         for (block, down) in self.blocks.iter().zip(&self.downs) {
-            h = down.forward(block.forward(h, None));
+            h = conv2d(down, block.forward(h, None));
         }
-        let h = self.conv_out.forward(silu(normed(&self.norm_out, self.mid.forward(h, None))));
+        let h = conv2d(&self.conv_out, silu(normed(&self.norm_out, self.mid.forward(h, None))));
         let z = h.dims()[1] / 2;
         let mean = h.clone().narrow(1, 0, z);
         let logvar = h.narrow(1, z, z).clamp(-30.0, 20.0);
@@ -153,16 +153,16 @@ impl Encoder {
 
 impl Decoder {
     pub fn forward(&self, z: Tensor<4>) -> Tensor<4> {
-        let mut h = self.mid.forward(self.conv_in.forward(z), None);
+        let mut h = self.mid.forward(conv2d(&self.conv_in, z), None);
         for (i, block) in self.blocks.iter().enumerate() {
             let up = match (self.ups.get(i), self.up_convs.get(i)) {
-                (Some(t), _) => t.forward(h),
-                (None, Some(conv)) => conv.forward(nearest_doubled(h)),
+                (Some(t), _) => conv_transpose2d(t, h),
+                (None, Some(conv)) => conv2d(conv, nearest_doubled(h)),
                 (None, None) => unreachable!("one upsampling per level"),
             };
             h = block.forward(up, None);
         }
-        self.conv_out.forward(silu(normed(&self.norm_out, h)))
+        conv2d(&self.conv_out, silu(normed(&self.norm_out, h)))
     }
 }
 

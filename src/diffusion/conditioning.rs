@@ -14,7 +14,7 @@ use burn::tensor::activation::{gelu, silu, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::nn::{conv3x3, sincos_2d, Attention, AttentionConfig};
+use crate::nn::{conv2d, conv3x3, sincos_2d, Attention, AttentionConfig};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -200,8 +200,8 @@ impl Conditioning {
 
     /// Image tokens [B, patches, dim] of first frames [B, 3, S, S] in [-1, 1].
     pub fn encode_image(&self, images: Tensor<4>) -> Tensor<3> {
-        let x = self.image.stem.iter().fold(images, |x, conv| gelu(conv.forward(x)));
-        let p = self.image.patchify.forward(x);
+        let x = self.image.stem.iter().fold(images, |x, conv| gelu(conv2d(conv, x)));
+        let p = conv2d(&self.image.patchify, x);
         let [b, d, h, w] = p.dims();
         let device = p.device();
         let tokens = p.reshape([b, d, h * w]).swap_dims(1, 2);
@@ -228,8 +228,8 @@ impl Conditioning {
     pub fn predict_end(&self, images: Tensor<4>) -> Option<Tensor<2>> {
         let head = self.end_point.as_ref()?;
         let size = images.dims()[3];
-        let x = head.convs.iter().fold(images, |x, conv| gelu(conv.forward(x)));
-        let logits = head.logits.forward(x);
+        let x = head.convs.iter().fold(images, |x, conv| gelu(conv2d(conv, x)));
+        let logits = conv2d(&head.logits, x);
         let [b, _, h, w] = logits.dims();
         let device = logits.device();
         let weights = softmax(logits.reshape([b, h * w]), 1);

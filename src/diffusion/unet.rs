@@ -12,7 +12,7 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::{MotionModule, MotionModuleConfig};
-use crate::nn::{conv3x3, group_norm, sinusoidal_tensor, Attention, AttentionConfig, LoraLinear, ResBlock};
+use crate::nn::{conv2d, conv3x3, conv_transpose2d, group_norm, sinusoidal_tensor, Attention, AttentionConfig, LoraLinear, ResBlock};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -141,13 +141,13 @@ impl UNet {
             let width = e.dims()[1];
             emb = emb + e.unsqueeze_dim::<3>(1).expand([b, f, width]).reshape([b * f, width]);
         }
-        let mut hid = self.conv_in.forward(x.reshape([b * f, c, h, w]));
+        let mut hid = conv2d(&self.conv_in, x.reshape([b * f, c, h, w]));
         let mut skips = Vec::new();
         for (i, level) in self.down.iter().enumerate() {
             hid = level.forward(hid, emb.clone(), context.clone(), b, motion);
             skips.push(hid.clone());
             if let Some(ds) = self.downsample.get(i) {
-                hid = ds.forward(hid);
+                hid = conv2d(ds, hid);
             }
         }
         hid = self.mid.forward(hid, emb.clone(), context.clone(), b, motion);
@@ -155,10 +155,10 @@ impl UNet {
             let skip = skips.pop().expect("one skip per level");
             hid = self.up[i].forward(Tensor::cat(vec![hid, skip], 1), emb.clone(), context.clone(), b, motion);
             if i > 0 {
-                hid = self.upsample[i - 1].forward(hid);
+                hid = conv_transpose2d(&self.upsample[i - 1], hid);
             }
         }
-        let out = self.conv_out.forward(silu(self.norm_out.forward(hid)));
+        let out = conv2d(&self.conv_out, silu(self.norm_out.forward(hid)));
         out.reshape([b, f, c, h, w])
     }
 

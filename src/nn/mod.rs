@@ -5,6 +5,8 @@
 
 mod attention;
 mod checkpoint;
+mod conv;
+pub mod conv_kernels;
 pub mod dense;
 mod device;
 mod ema;
@@ -16,6 +18,7 @@ mod schedule;
 
 pub use attention::{Attention, AttentionConfig};
 pub use checkpoint::{load_module, save_module};
+pub use conv::{conv2d, conv_transpose2d};
 pub use device::{device, ComputeDevice};
 pub use ema::ema_update;
 #[cfg(test)]

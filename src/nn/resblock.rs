@@ -8,6 +8,8 @@ use burn::nn::{GroupNorm, GroupNormConfig, Linear, LinearConfig, PaddingConfig2d
 use burn::tensor::activation::silu;
 use burn::tensor::{Device, Tensor};
 
+use super::conv2d;
+
 #[derive(Module, Debug)]
 pub struct ResBlock {
     pub norm1: GroupNorm,
@@ -44,13 +46,13 @@ impl ResBlock {
 
     /// x: [B, C, H, W]; emb: [B, embed_dim] when the block has one.
     pub fn forward(&self, x: Tensor<4>, emb: Option<Tensor<2>>) -> Tensor<4> {
-        let mut h = self.conv1.forward(silu(self.norm1.forward(x.clone())));
+        let mut h = conv2d(&self.conv1, silu(self.norm1.forward(x.clone())));
         if let (Some(lin), Some(e)) = (&self.embed, emb) {
             h = h + lin.forward(silu(e)).unsqueeze_dim::<3>(2).unsqueeze_dim::<4>(3);
         }
-        let h = self.conv2.forward(silu(self.norm2.forward(h)));
+        let h = conv2d(&self.conv2, silu(self.norm2.forward(h)));
         let skip = match &self.skip {
-            Some(s) => s.forward(x),
+            Some(s) => conv2d(s, x),
             None => x,
         };
         skip + h
