@@ -6,7 +6,7 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::GroupNorm;
-use burn::tensor::activation::silu;
+use crate::nn::silu;
 use burn::tensor::{Device, Distribution, Tensor};
 use serde::{Deserialize, Serialize};
 

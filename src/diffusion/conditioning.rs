@@ -10,11 +10,11 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::{gelu, silu, softmax};
+use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::nn::{conv2d, conv3x3, sincos_2d, Attention, AttentionConfig};
+use crate::nn::{conv2d, conv3x3, silu, softmax_last, sincos_2d, Attention, AttentionConfig};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -232,7 +232,7 @@ impl Conditioning {
         let logits = conv2d(&head.logits, x);
         let [b, _, h, w] = logits.dims();
         let device = logits.device();
-        let weights = softmax(logits.reshape([b, h * w]), 1);
+        let weights = softmax_last(logits.reshape([b, h * w]));
         // A cell's centre in image coordinates: stride-2 3x3 convolutions
         // with padding 1 centre output cell j on input pixel 2j.
         let stride = (size / w) as f32;

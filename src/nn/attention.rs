@@ -2,10 +2,9 @@
 //! Self-attention when no context is given, cross-attention otherwise.
 
 use burn::module::Module;
-use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 
-use super::{LoraLinear, LoraLinearConfig};
+use super::{softmax_last, LoraLinear, LoraLinearConfig};
 
 #[derive(Module, Debug)]
 pub struct Attention {
@@ -93,7 +92,7 @@ impl Attention {
         let k = shared(split(self.k.forward(context.clone()), b, m));
         let v = shared(split(self.v.forward(context), b, m));
         let scores = q.matmul(k.swap_dims(2, 3)).mul_scalar(1.0 / (dh as f32).sqrt());
-        let y = softmax(scores, 3).matmul(v);
+        let y = softmax_last(scores).matmul(v);
         self.out.forward(y.swap_dims(1, 2).reshape([n, l, d]))
     }
 }

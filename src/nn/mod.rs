@@ -3,6 +3,7 @@
 //! sinusoidal embeddings, learning-rate schedules, SafeTensors checkpoints and optimiser state. Stages build their
 //! models from these.
 
+mod activation;
 mod attention;
 mod checkpoint;
 mod conv;
@@ -16,6 +17,7 @@ mod optim_state;
 mod resblock;
 mod schedule;
 
+pub use activation::{silu, softmax_last};
 pub use attention::{Attention, AttentionConfig};
 pub use checkpoint::{load_module, save_module};
 pub use conv::{conv2d, conv_transpose2d};

@@ -5,10 +5,9 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{GroupNorm, GroupNormConfig, Linear, LinearConfig, PaddingConfig2d};
-use burn::tensor::activation::silu;
 use burn::tensor::{Device, Tensor};
 
-use super::conv2d;
+use super::{conv2d, silu};
 
 #[derive(Module, Debug)]
 pub struct ResBlock {

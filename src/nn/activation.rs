@@ -1,0 +1,221 @@
+//! SiLU and the softmax as single operations on flex, each with its own
+//! backward pass, on both cores.
+//!
+//! burn builds both from primitives: SiLU as a sigmoid times its input (two
+//! operations, two backward steps), the softmax from a maximum, a
+//! subtraction, an exponential, a sum and a division (five, whose backward
+//! steps each reduce a broadcast), and flex runs element-wise work on one
+//! thread. Here each is one pass forward and one backward. Elsewhere (other
+//! backends, other element types) burn's own run.
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::NodeId;
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{backend_extension, Autodiff, Backend, DispatchDevice, Flex};
+use burn::tensor::{DType, Tensor};
+use rayon::prelude::*;
+
+/// Values per thread's share of an element-wise pass.
+const CHUNK: usize = 1 << 14;
+
+#[backend_extension(Flex, Autodiff)]
+pub trait FusedActivation: Backend {
+    /// x sigmoid(x), element-wise.
+    fn fused_silu(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// The input's gradient from the output's.
+    fn fused_silu_backward(x: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// The softmax along the last dimension.
+    fn fused_softmax(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// The input's gradient from the softmax's output and the output's gradient.
+    fn fused_softmax_backward(y: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self>;
+}
+
+fn contiguous(t: FlexTensor) -> FlexTensor {
+    if t.is_contiguous() && t.layout().start_offset() == 0 { t } else { t.to_contiguous() }
+}
+
+/// `f` over `a` (and `b`, the same length) in chunks of whole rows, on threads.
+fn map_rows(a: FlexTensor, b: Option<FlexTensor>, row: usize, f: impl Fn(&[f32], &[f32], &mut [f32]) + Sync) -> FlexTensor {
+    let a = contiguous(a);
+    let b = b.map(contiguous);
+    let shape = a.layout().shape().clone();
+    let av = a.as_slice::<f32>().expect("f32, checked before the call");
+    let bv = b.as_ref().map_or(av, |b| b.as_slice::<f32>().expect("f32, checked before the call"));
+    assert_eq!(av.len(), bv.len(), "element-wise operands");
+    let mut out = vec![0.0f32; av.len()];
+    let rows = (CHUNK / row.max(1)).max(1) * row.max(1);
+    out.par_chunks_mut(rows).zip(av.par_chunks(rows)).zip(bv.par_chunks(rows)).for_each(|((o, a), b)| f(a, b, o));
+    FlexTensor::from_data(burn::tensor::TensorData::new(out, shape))
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+fn last_dim(t: &FlexTensor) -> usize {
+    let d = t.layout().shape();
+    if d.num_dims() == 0 { 1 } else { d[d.num_dims() - 1] }
+}
+
+impl FusedActivation for Flex {
+    fn fused_silu(x: FlexTensor) -> FlexTensor {
+        map_rows(x, None, 1, |x, _, y| y.iter_mut().zip(x).for_each(|(y, &x)| *y = x * sigmoid(x)))
+    }
+
+    fn fused_silu_backward(x: FlexTensor, grad: FlexTensor) -> FlexTensor {
+        map_rows(x, Some(grad), 1, |x, g, dx| {
+            for ((d, &x), &g) in dx.iter_mut().zip(x).zip(g) {
+                let s = sigmoid(x);
+                *d = g * s * (1.0 + x * (1.0 - s));
+            }
+        })
+    }
+
+    fn fused_softmax(x: FlexTensor) -> FlexTensor {
+        let n = last_dim(&x);
+        map_rows(x, None, n, move |x, _, y| {
+            for (x, y) in x.chunks(n).zip(y.chunks_mut(n)) {
+                let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut sum = 0.0;
+                for (y, &x) in y.iter_mut().zip(x) {
+                    *y = (x - max).exp();
+                    sum += *y;
+                }
+                y.iter_mut().for_each(|y| *y /= sum);
+            }
+        })
+    }
+
+    fn fused_softmax_backward(y: FlexTensor, grad: FlexTensor) -> FlexTensor {
+        let n = last_dim(&y);
+        map_rows(y, Some(grad), n, move |y, g, dx| {
+            for ((y, g), dx) in y.chunks(n).zip(g.chunks(n)).zip(dx.chunks_mut(n)) {
+                let dot: f32 = y.iter().zip(g).map(|(y, g)| y * g).sum();
+                for ((d, &y), &g) in dx.iter_mut().zip(y).zip(g) {
+                    *d = y * (g - dot);
+                }
+            }
+        })
+    }
+}
+
+#[derive(Debug)]
+struct SiluBackward;
+
+impl<B: Backend + FusedActivation> Backward<B, 1> for SiluBackward {
+    type State = NodeId;
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
+        let [node_x] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(ops.state);
+        if let Some(node) = node_x {
+            grads.register::<B>(node.id, B::fused_silu_backward(x, grad));
+        }
+    }
+}
+
+#[derive(Debug)]
+struct SoftmaxBackward<B: Backend>(std::marker::PhantomData<B>);
+
+impl<B: Backend + FusedActivation> Backward<B, 1> for SoftmaxBackward<B> {
+    /// The output: its gradient needs nothing else.
+    type State = B::FloatTensorPrimitive;
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node_x] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        if let Some(node) = node_x {
+            grads.register::<B>(node.id, B::fused_softmax_backward(ops.state, grad));
+        }
+    }
+}
+
+impl<B: Backend + FusedActivation, C: CheckpointStrategy> FusedActivation for Autodiff<B, C> {
+    fn fused_silu(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        match SiluBackward.prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(mut prep) => {
+                let state = prep.checkpoint(&x);
+                prep.finish(state, B::fused_silu(x.into_primitive()))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::fused_silu(x.into_primitive())),
+        }
+    }
+
+    fn fused_silu_backward(_x: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
+        unreachable!("the backward pass calls the inner backend's")
+    }
+
+    fn fused_softmax(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        match SoftmaxBackward::<B>(std::marker::PhantomData).prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let y = B::fused_softmax(x.into_primitive());
+                prep.finish(y.clone(), y)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::fused_softmax(x.into_primitive())),
+        }
+    }
+
+    fn fused_softmax_backward(_y: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
+        unreachable!("the backward pass calls the inner backend's")
+    }
+}
+
+fn on_flex_f32<const D: usize>(x: &Tensor<D>) -> bool {
+    matches!(x.device().without_autodiff().as_dispatch(), DispatchDevice::Flex(_)) && x.dtype() == DType::F32
+}
+
+/// burn's `silu`, fused on flex.
+pub fn silu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    if on_flex_f32(&x) {
+        Tensor::from_dispatch(<burn::backend::Dispatch as FusedActivation>::fused_silu(x.into_dispatch()))
+    } else {
+        burn::tensor::activation::silu(x)
+    }
+}
+
+/// burn's `softmax` along the last dimension, fused on flex.
+pub fn softmax_last<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    if on_flex_f32(&x) {
+        Tensor::from_dispatch(<burn::backend::Dispatch as FusedActivation>::fused_softmax(x.into_dispatch()))
+    } else {
+        burn::tensor::activation::softmax(x, D - 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Distribution;
+
+    fn close<const D: usize>(a: Tensor<D>, b: Tensor<D>, what: &str) {
+        let (a, b) = (a.into_data().try_to_vec::<f32>().unwrap(), b.into_data().try_to_vec::<f32>().unwrap());
+        assert_eq!(a.len(), b.len(), "{what}");
+        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert!((x - y).abs() < 1e-5 * (1.0 + y.abs()), "{what}[{i}]: {x} against burn's {y}");
+        }
+    }
+
+    /// Values and input gradients equal burn's composite ones, on a
+    /// non-contiguous input large enough to be split over threads.
+    #[test]
+    fn silu_and_softmax_match_burns() {
+        let (_seeded, device) = crate::nn::seeded_for_test(8);
+        let device = device.autodiff();
+        let x = Tensor::<3>::random([40, 33, 29], Distribution::Normal(0.0, 3.0), &device).swap_dims(1, 2).require_grad();
+        let weights = Tensor::<3>::random([40, 29, 33], Distribution::Uniform(-1.0, 1.0), &device);
+        type Pair = (fn(Tensor<3>) -> Tensor<3>, fn(Tensor<3>) -> Tensor<3>, &'static str);
+        let pairs: [Pair; 2] = [(silu, burn::tensor::activation::silu, "silu"), (softmax_last, |x| burn::tensor::activation::softmax(x, 2), "softmax")];
+        for (ours, burns, name) in pairs {
+            let (y, y_ref) = (ours(x.clone()), burns(x.clone()));
+            close(y.clone(), y_ref.clone(), name);
+            let g = (y * weights.clone()).sum().backward();
+            let g_ref = (y_ref * weights.clone()).sum().backward();
+            close(x.grad(&g).unwrap(), x.grad(&g_ref).unwrap(), &format!("{name} gradient"));
+        }
+    }
+}
