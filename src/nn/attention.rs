@@ -76,21 +76,19 @@ impl Attention {
     /// same as repeating each context `per_context` times, but the keys and
     /// values are projected once per context (a video's frames share their
     /// conditioning, and projecting it for every frame was most of the
-    /// denoiser's work).
+    /// denoiser's work), and a context's frames attend as one sequence of
+    /// per_context * L queries (each query's softmax is its own, so this is
+    /// the same), which needs no copies of the keys and values.
     pub fn forward_shared(&self, x: Tensor<3>, context: Tensor<3>, per_context: usize) -> Tensor<3> {
         let [n, l, d] = x.dims();
         let [b, m, _] = context.dims();
         assert_eq!(n, b * per_context, "{n} query rows for {b} contexts of {per_context}");
         let h = self.heads;
         let dh = d / h;
-        let split = |t: Tensor<3>, rows: usize, len: usize| t.reshape([rows, len, h, dh]).swap_dims(1, 2);
-        let shared = |t: Tensor<4>| match per_context {
-            1 => t,
-            f => t.unsqueeze_dim::<5>(1).repeat_dim(1, f).reshape([n, h, m, dh]),
-        };
-        let q = split(self.q.forward(x), n, l);
-        let k = shared(split(self.k.forward(context.clone()), b, m));
-        let v = shared(split(self.v.forward(context), b, m));
+        let split = |t: Tensor<3>, len: usize| t.reshape([b, len, h, dh]).swap_dims(1, 2);
+        let q = split(self.q.forward(x).reshape([b, per_context * l, d]), per_context * l);
+        let k = split(self.k.forward(context.clone()), m);
+        let v = split(self.v.forward(context), m);
         let scores = q.matmul(k.swap_dims(2, 3)).mul_scalar(1.0 / (dh as f32).sqrt());
         let y = softmax_last(scores).matmul(v);
         self.out.forward(y.swap_dims(1, 2).reshape([n, l, d]))

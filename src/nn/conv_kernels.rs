@@ -16,6 +16,9 @@ use super::dense::matmul;
 /// The fewest columns (images times output positions) one product gets.
 const MIN_COLUMNS: usize = 256;
 
+/// A kernel tap that reads the padding.
+const PADDING: u32 = u32::MAX;
+
 /// Images per partial sum of a transposed convolution's bias gradient.
 const IMAGES_PER_GROUP: usize = 4;
 
@@ -80,9 +83,41 @@ impl ConvGeometry {
         (lo.min(hi), hi)
     }
 
+    /// Outputs narrower than this are copied through a table of source
+    /// indices (a row of a 4 x 4 latent is too short to copy as a run).
+    const NARROW: usize = 16;
+
+    /// For each kernel tap and output position, the input position it reads
+    /// within a channel's plane, or `PADDING`: [kh kw, Ho Wo].
+    fn taps(&self) -> Vec<u32> {
+        let mut taps = Vec::with_capacity(self.kh * self.kw * self.n());
+        for ki in 0..self.kh {
+            for kj in 0..self.kw {
+                for oh in 0..self.ho {
+                    for ow in 0..self.wo {
+                        let ih = (oh * self.stride[0] + ki).checked_sub(self.padding[0]).filter(|&i| i < self.h);
+                        let iw = (ow * self.stride[1] + kj).checked_sub(self.padding[1]).filter(|&i| i < self.w);
+                        taps.push(ih.zip(iw).map_or(PADDING, |(ih, iw)| (ih * self.w + iw) as u32));
+                    }
+                }
+            }
+        }
+        taps
+    }
+
     /// One image's column matrix, [C_in kh kw, Ho Wo], at column `at` of a
     /// matrix whose rows are `ld` long.
-    fn im2col(&self, x: &[f32], cols: &mut [f32], ld: usize, at: usize) {
+    fn im2col(&self, x: &[f32], cols: &mut [f32], ld: usize, at: usize, taps: &[u32]) {
+        if self.wo < Self::NARROW {
+            let (n, plane, per_channel) = (self.n(), self.h * self.w, self.kh * self.kw);
+            for (r, taps) in (0..self.c_in * per_channel).zip(taps.chunks(n).cycle()) {
+                let src = &x[(r / per_channel) * plane..][..plane];
+                for (o, &t) in cols[r * ld + at..][..n].iter_mut().zip(taps) {
+                    *o = if t == PADDING { 0.0 } else { src[t as usize] };
+                }
+            }
+            return;
+        }
         let (n, [sh, sw], [ph, pw]) = (self.n(), self.stride, self.padding);
         for ci in 0..self.c_in {
             let plane = &x[ci * self.h * self.w..(ci + 1) * self.h * self.w];
@@ -115,7 +150,19 @@ impl ConvGeometry {
     }
 
     /// Adds a column matrix back onto one image (the adjoint of `im2col`).
-    fn col2im(&self, cols: &[f32], ld: usize, at: usize, x: &mut [f32]) {
+    fn col2im(&self, cols: &[f32], ld: usize, at: usize, x: &mut [f32], taps: &[u32]) {
+        if self.wo < Self::NARROW {
+            let (n, plane, per_channel) = (self.n(), self.h * self.w, self.kh * self.kw);
+            for (r, taps) in (0..self.c_in * per_channel).zip(taps.chunks(n).cycle()) {
+                let dst = &mut x[(r / per_channel) * plane..][..plane];
+                for (&v, &t) in cols[r * ld + at..][..n].iter().zip(taps) {
+                    if t != PADDING {
+                        dst[t as usize] += v;
+                    }
+                }
+            }
+            return;
+        }
         let (n, [sh, sw], [ph, pw]) = (self.n(), self.stride, self.padding);
         for ci in 0..self.c_in {
             let plane = &mut x[ci * self.h * self.w..(ci + 1) * self.h * self.w];
@@ -165,7 +212,7 @@ impl ConvGeometry {
 
     /// The column matrix of images `first..first + m`: [C_in kh kw, m Ho Wo].
     fn group_columns(&self, x: &[f32], first: usize, m: usize) -> Vec<f32> {
-        let (k, n) = (self.k(), self.n());
+        let (k, n, taps) = (self.k(), self.n(), self.taps());
         let mut cols = vec![0.0; k * m * n];
         for i in 0..m {
             let xb = &x[(first + i) * self.x_len()..][..self.x_len()];
@@ -174,7 +221,7 @@ impl ConvGeometry {
                     cols[row * m * n + i * n..][..n].copy_from_slice(src);
                 }
             } else {
-                self.im2col(xb, &mut cols, m * n, i * n);
+                self.im2col(xb, &mut cols, m * n, i * n, &taps);
             }
         }
         cols
@@ -234,8 +281,9 @@ impl ConvGeometry {
             if self.pointwise() {
                 Self::from_channel_major(&cols, dxg, m, k, n);
             } else {
+                let taps = self.taps();
                 for (i, dxb) in dxg.chunks_mut(self.x_len()).enumerate() {
-                    self.col2im(&cols, m * n, i * n, dxb);
+                    self.col2im(&cols, m * n, i * n, dxb, &taps);
                 }
             }
         });
@@ -367,6 +415,9 @@ mod tests {
             // Three products of 16, 16 and 8 images (4 x 4 outputs), 1 x 1 and 3 x 3.
             ([40, 2, 4, 4], [3, 2, 3, 3], [1, 1], [1, 1]),
             ([40, 2, 4, 4], [3, 2, 1, 1], [1, 1], [0, 0]),
+            // Outputs wide enough to be copied row by row, stride 1 and 2.
+            ([2, 2, 5, 20], [3, 2, 3, 3], [1, 1], [1, 1]),
+            ([2, 2, 6, 37], [2, 2, 3, 3], [2, 2], [1, 1]),
         ]
         .into_iter()
         .map(|(x, w, s, p)| ConvGeometry::new(x, w, s, p).unwrap())
