@@ -6,11 +6,10 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::GroupNorm;
-use crate::nn::silu;
 use burn::tensor::{Device, Distribution, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::nn::{conv2d, conv3x3, conv_transpose2d, group_norm, ResBlock};
+use crate::nn::{conv2d, conv3x3, conv_transpose2d, group_norm, group_norm_forward, silu, ResBlock};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -168,7 +167,7 @@ impl Decoder {
 
 fn normed(norm: &Option<GroupNorm>, x: Tensor<4>) -> Tensor<4> {
     match norm {
-        Some(n) => n.forward(x),
+        Some(n) => group_norm_forward(n, x),
         None => x,
     }
 }

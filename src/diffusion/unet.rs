@@ -12,7 +12,7 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::{MotionModule, MotionModuleConfig};
-use crate::nn::{conv2d, conv3x3, conv_transpose2d, silu, group_norm, sinusoidal_tensor, Attention, AttentionConfig, LoraLinear, ResBlock};
+use crate::nn::{conv2d, conv3x3, conv_transpose2d, group_norm, group_norm_forward, silu, sinusoidal_tensor, Attention, AttentionConfig, LoraLinear, ResBlock};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -158,7 +158,7 @@ impl UNet {
                 hid = conv_transpose2d(&self.upsample[i - 1], hid);
             }
         }
-        let out = conv2d(&self.conv_out, silu(self.norm_out.forward(hid)));
+        let out = conv2d(&self.conv_out, silu(group_norm_forward(&self.norm_out, hid)));
         out.reshape([b, f, c, h, w])
     }
 

@@ -7,7 +7,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{GroupNorm, GroupNormConfig, Linear, LinearConfig, PaddingConfig2d};
 use burn::tensor::{Device, Tensor};
 
-use super::{conv2d, silu};
+use super::{conv2d, group_norm_forward, silu};
 
 #[derive(Module, Debug)]
 pub struct ResBlock {
@@ -45,11 +45,11 @@ impl ResBlock {
 
     /// x: [B, C, H, W]; emb: [B, embed_dim] when the block has one.
     pub fn forward(&self, x: Tensor<4>, emb: Option<Tensor<2>>) -> Tensor<4> {
-        let mut h = conv2d(&self.conv1, silu(self.norm1.forward(x.clone())));
+        let mut h = conv2d(&self.conv1, silu(group_norm_forward(&self.norm1, x.clone())));
         if let (Some(lin), Some(e)) = (&self.embed, emb) {
             h = h + lin.forward(silu(e)).unsqueeze_dim::<3>(2).unsqueeze_dim::<4>(3);
         }
-        let h = conv2d(&self.conv2, silu(self.norm2.forward(h)));
+        let h = conv2d(&self.conv2, silu(group_norm_forward(&self.norm2, h)));
         let skip = match &self.skip {
             Some(s) => conv2d(s, x),
             None => x,
