@@ -10,11 +10,10 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::nn::{conv2d, conv3x3, silu, softmax_last, sincos_2d, Attention, AttentionConfig};
+use crate::nn::{conv2d, conv3x3, gelu, silu, softmax_last, sincos_2d, Attention, AttentionConfig};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -7,12 +7,11 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{GroupNorm, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::{MotionModule, MotionModuleConfig};
-use crate::nn::{conv2d, conv3x3, conv_transpose2d, group_norm, group_norm_forward, silu, sinusoidal_tensor, Attention, AttentionConfig, LoraLinear, ResBlock};
+use crate::nn::{conv2d, conv3x3, conv_transpose2d, gelu, group_norm, group_norm_forward, silu, sinusoidal_tensor, Attention, AttentionConfig, LoraLinear, ResBlock};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -1,12 +1,13 @@
-//! SiLU and the softmax as single operations on flex, each with its own
-//! backward pass, on both cores.
+//! SiLU, GELU and the softmax as single operations on flex, each with its
+//! own backward pass, on both cores.
 //!
-//! burn builds both from primitives: SiLU as a sigmoid times its input (two
-//! operations, two backward steps), the softmax from a maximum, a
-//! subtraction, an exponential, a sum and a division (five, whose backward
-//! steps each reduce a broadcast), and flex runs element-wise work on one
-//! thread. Here each is one pass forward and one backward. Elsewhere (other
-//! backends, other element types) burn's own run.
+//! burn builds SiLU and the softmax from primitives: SiLU as a sigmoid times
+//! its input (two operations, two backward steps), the softmax from a
+//! maximum, a subtraction, an exponential, a sum and a division (five, whose
+//! backward steps each reduce a broadcast); and flex runs element-wise work,
+//! its own GELU included, on one thread. Here each is one pass forward and
+//! one backward, split over threads. Elsewhere (other backends, other
+//! element types) burn's own run.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -28,6 +29,10 @@ pub trait FusedActivation: Backend {
     fn fused_silu(x: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The input's gradient from the output's.
     fn fused_silu_backward(x: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// x Phi(x) (the exact GELU, burn's), element-wise.
+    fn fused_gelu(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// The input's gradient from the output's.
+    fn fused_gelu_backward(x: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The softmax along the last dimension.
     fn fused_softmax(x: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The input's gradient from the softmax's output and the output's gradient.
@@ -56,6 +61,13 @@ fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
+const INV_SQRT_2PI: f32 = 0.398_942_3;
+
+/// Phi(x), with flex's own erf (so that the values are its GELU's).
+fn normal_cdf(x: f32) -> f32 {
+    0.5 * (1.0 + burn::backend::flex::ops::unary::erf_f32(x * std::f32::consts::FRAC_1_SQRT_2))
+}
+
 fn last_dim(t: &FlexTensor) -> usize {
     let d = t.layout().shape();
     if d.num_dims() == 0 { 1 } else { d[d.num_dims() - 1] }
@@ -71,6 +83,18 @@ impl FusedActivation for Flex {
             for ((d, &x), &g) in dx.iter_mut().zip(x).zip(g) {
                 let s = sigmoid(x);
                 *d = g * s * (1.0 + x * (1.0 - s));
+            }
+        })
+    }
+
+    fn fused_gelu(x: FlexTensor) -> FlexTensor {
+        map_rows(x, None, 1, |x, _, y| y.iter_mut().zip(x).for_each(|(y, &x)| *y = x * normal_cdf(x)))
+    }
+
+    fn fused_gelu_backward(x: FlexTensor, grad: FlexTensor) -> FlexTensor {
+        map_rows(x, Some(grad), 1, |x, g, dx| {
+            for ((d, &x), &g) in dx.iter_mut().zip(x).zip(g) {
+                *d = g * (normal_cdf(x) + x * INV_SQRT_2PI * (-0.5 * x * x).exp());
             }
         })
     }
@@ -120,6 +144,22 @@ impl<B: Backend + FusedActivation> Backward<B, 1> for SiluBackward {
 }
 
 #[derive(Debug)]
+struct GeluBackward;
+
+impl<B: Backend + FusedActivation> Backward<B, 1> for GeluBackward {
+    type State = NodeId;
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
+        let [node_x] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(ops.state);
+        if let Some(node) = node_x {
+            grads.register::<B>(node.id, B::fused_gelu_backward(x, grad));
+        }
+    }
+}
+
+#[derive(Debug)]
 struct SoftmaxBackward<B: Backend>(std::marker::PhantomData<B>);
 
 impl<B: Backend + FusedActivation> Backward<B, 1> for SoftmaxBackward<B> {
@@ -147,6 +187,20 @@ impl<B: Backend + FusedActivation, C: CheckpointStrategy> FusedActivation for Au
     }
 
     fn fused_silu_backward(_x: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
+        unreachable!("the backward pass calls the inner backend's")
+    }
+
+    fn fused_gelu(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        match GeluBackward.prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(mut prep) => {
+                let state = prep.checkpoint(&x);
+                prep.finish(state, B::fused_gelu(x.into_primitive()))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::fused_gelu(x.into_primitive())),
+        }
+    }
+
+    fn fused_gelu_backward(_x: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
         unreachable!("the backward pass calls the inner backend's")
     }
 
@@ -178,6 +232,15 @@ pub fn silu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     }
 }
 
+/// burn's `gelu`, on both cores on flex.
+pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    if on_flex_f32(&x) {
+        Tensor::from_dispatch(<burn::backend::Dispatch as FusedActivation>::fused_gelu(x.into_dispatch()))
+    } else {
+        burn::tensor::activation::gelu(x)
+    }
+}
+
 /// burn's `softmax` along the last dimension, fused on flex.
 pub fn softmax_last<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     if on_flex_f32(&x) {
@@ -203,13 +266,17 @@ mod tests {
     /// Values and input gradients equal burn's composite ones, on a
     /// non-contiguous input large enough to be split over threads.
     #[test]
-    fn silu_and_softmax_match_burns() {
+    fn silu_gelu_and_softmax_match_burns() {
         let (_seeded, device) = crate::nn::seeded_for_test(8);
         let device = device.autodiff();
         let x = Tensor::<3>::random([40, 33, 29], Distribution::Normal(0.0, 3.0), &device).swap_dims(1, 2).require_grad();
         let weights = Tensor::<3>::random([40, 29, 33], Distribution::Uniform(-1.0, 1.0), &device);
         type Pair = (fn(Tensor<3>) -> Tensor<3>, fn(Tensor<3>) -> Tensor<3>, &'static str);
-        let pairs: [Pair; 2] = [(silu, burn::tensor::activation::silu, "silu"), (softmax_last, |x| burn::tensor::activation::softmax(x, 2), "softmax")];
+        let pairs: [Pair; 3] = [
+            (silu, burn::tensor::activation::silu, "silu"),
+            (gelu, burn::tensor::activation::gelu, "gelu"),
+            (softmax_last, |x| burn::tensor::activation::softmax(x, 2), "softmax"),
+        ];
         for (ours, burns, name) in pairs {
             let (y, y_ref) = (ours(x.clone()), burns(x.clone()));
             close(y.clone(), y_ref.clone(), name);

@@ -18,7 +18,7 @@ mod optim_state;
 mod resblock;
 mod schedule;
 
-pub use activation::{silu, softmax_last};
+pub use activation::{gelu, silu, softmax_last};
 pub use attention::{Attention, AttentionConfig};
 pub use checkpoint::{load_module, save_module};
 pub use conv::{conv2d, conv_transpose2d};
