@@ -9,6 +9,8 @@
 //! split over threads. Sums over images run in fixed groups added in order,
 //! so the result does not depend on the thread count.
 
+use std::borrow::Cow;
+
 use rayon::prelude::*;
 
 use super::dense::matmul;
@@ -210,8 +212,12 @@ impl ConvGeometry {
         }
     }
 
-    /// The column matrix of images `first..first + m`: [C_in kh kw, m Ho Wo].
-    fn group_columns(&self, x: &[f32], first: usize, m: usize) -> Vec<f32> {
+    /// The column matrix of images `first..first + m`: [C_in kh kw, m Ho Wo]
+    /// (one image of a 1 x 1 convolution is its own).
+    fn group_columns<'a>(&self, x: &'a [f32], first: usize, m: usize) -> Cow<'a, [f32]> {
+        if self.pointwise() && m == 1 {
+            return Cow::Borrowed(&x[first * self.x_len()..][..self.x_len()]);
+        }
         let (k, n, taps) = (self.k(), self.n(), self.taps());
         let mut cols = vec![0.0; k * m * n];
         for i in 0..m {
@@ -224,18 +230,21 @@ impl ConvGeometry {
                 self.im2col(xb, &mut cols, m * n, i * n, &taps);
             }
         }
-        cols
+        Cow::Owned(cols)
     }
 
-    /// [m, C, N] images as one [C, m N] matrix, and back.
-    fn to_channel_major(images: &[f32], m: usize, c: usize, n: usize) -> Vec<f32> {
+    /// [m, C, N] images as one [C, m N] matrix (one image is one already), and back.
+    fn to_channel_major(images: &[f32], m: usize, c: usize, n: usize) -> Cow<'_, [f32]> {
+        if m == 1 {
+            return Cow::Borrowed(images);
+        }
         let mut out = vec![0.0; images.len()];
         for i in 0..m {
             for ch in 0..c {
                 out[ch * m * n + i * n..][..n].copy_from_slice(&images[(i * c + ch) * n..][..n]);
             }
         }
-        out
+        Cow::Owned(out)
     }
 
     fn from_channel_major(matrix: &[f32], images: &mut [f32], m: usize, c: usize, n: usize) {
@@ -252,19 +261,19 @@ impl ConvGeometry {
         let (k, n) = (self.k(), self.n());
         let mut y = vec![0.0; self.batch * self.y_len()];
         self.per_group(&mut y, self.y_len(), |first, m, yg| {
-            let mut out = vec![0.0; self.c_out * m * n];
+            // One image's output is its own [C_out, N] matrix: the product writes it in place.
+            let mut staged = if m == 1 { None } else { Some(vec![0.0; self.c_out * m * n]) };
+            let out = staged.as_deref_mut().unwrap_or(yg);
             if let Some(bias) = bias {
                 for (row, &v) in out.chunks_mut(m * n).zip(bias) {
                     row.fill(v);
                 }
             }
-            if self.pointwise() && m == 1 {
-                matmul(&mut out, weight, &x[first * self.x_len()..][..self.x_len()], self.c_out, k, n, false, false, bias.is_some());
-            } else {
-                let cols = self.group_columns(x, first, m);
-                matmul(&mut out, weight, &cols, self.c_out, k, m * n, false, false, bias.is_some());
+            let cols = self.group_columns(x, first, m);
+            matmul(out, weight, &cols, self.c_out, k, m * n, false, false, bias.is_some());
+            if let Some(out) = staged {
+                Self::from_channel_major(&out, yg, m, self.c_out, n);
             }
-            Self::from_channel_major(&out, yg, m, self.c_out, n);
         });
         y
     }
@@ -276,6 +285,10 @@ impl ConvGeometry {
         let mut dx = vec![0.0; self.batch * self.x_len()];
         self.per_group(&mut dx, self.x_len(), |first, m, dxg| {
             let dyg = Self::to_channel_major(&dy[first * self.y_len()..][..m * self.y_len()], m, self.c_out, n);
+            if self.pointwise() && m == 1 {
+                matmul(dxg, weight, &dyg, k, self.c_out, n, true, false, false);
+                return;
+            }
             let mut cols = vec![0.0; k * m * n];
             matmul(&mut cols, weight, &dyg, k, self.c_out, m * n, true, false, false);
             if self.pointwise() {
