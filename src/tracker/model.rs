@@ -7,12 +7,11 @@
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{GroupNorm, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::{gelu, silu};
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 
 use super::correlation::{local_correlation, pool2, sample_at_points};
 use super::TrackerModelConfig;
-use crate::nn::{conv3x3, group_norm, sinusoidal, Attention, AttentionConfig, ResBlock};
+use crate::nn::{conv2d, conv3x3, gelu, group_norm, group_norm_forward, silu, sinusoidal, Attention, AttentionConfig, ResBlock};
 
 /// Stride of the finest feature level, image pixels per cell.
 pub const STRIDE: f32 = 4.0;
@@ -48,9 +47,9 @@ impl FeatureEncoder {
     /// x: [B, 3, H, W] in [0, 1] -> [B, C, H/4, W/4].
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let x = x.sub_scalar(0.5).mul_scalar(4.0);
-        let x = silu(self.norm1.forward(self.conv1.forward(x)));
-        let x = silu(self.norm2.forward(self.conv2.forward(x)));
-        self.out.forward(self.res.forward(x, None))
+        let x = silu(group_norm_forward(&self.norm1, conv2d(&self.conv1, x)));
+        let x = silu(group_norm_forward(&self.norm2, conv2d(&self.conv2, x)));
+        conv2d(&self.out, self.res.forward(x, None))
     }
 }
 
