@@ -16,9 +16,11 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::autodiff::NodeId;
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{backend_extension, Autodiff, Backend, DispatchDevice, Flex};
-use burn::tensor::{DType, Tensor};
+use burn::backend::{backend_extension, Autodiff, Backend, Flex};
+use burn::tensor::Tensor;
 use rayon::prelude::*;
+
+use super::flex_slices::{contiguous, on_flex_f32, tensor, values};
 
 /// Values per thread's share of an element-wise pass.
 const CHUNK: usize = 1 << 14;
@@ -26,21 +28,23 @@ const CHUNK: usize = 1 << 14;
 #[backend_extension(Flex, Autodiff)]
 pub trait FusedActivation: Backend {
     /// x sigmoid(x), element-wise.
-    fn fused_silu(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn fused_silu(_x: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The input's gradient from the output's.
-    fn fused_silu_backward(x: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn fused_silu_backward(_x: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
+        unreachable!("the backward step of a tracked operation calls the inner backend's")
+    }
     /// x Phi(x) (the exact GELU, burn's), element-wise.
-    fn fused_gelu(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn fused_gelu(_x: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The input's gradient from the output's.
-    fn fused_gelu_backward(x: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn fused_gelu_backward(_x: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
+        unreachable!("the backward step of a tracked operation calls the inner backend's")
+    }
     /// The softmax along the last dimension.
-    fn fused_softmax(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn fused_softmax(_x: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The input's gradient from the softmax's output and the output's gradient.
-    fn fused_softmax_backward(y: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self>;
-}
-
-fn contiguous(t: FlexTensor) -> FlexTensor {
-    if t.is_contiguous() && t.layout().start_offset() == 0 { t } else { t.to_contiguous() }
+    fn fused_softmax_backward(_y: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
+        unreachable!("the backward step of a tracked operation calls the inner backend's")
+    }
 }
 
 /// `f` over `a` (and `b`, the same length) in chunks of whole rows, on threads.
@@ -48,13 +52,13 @@ fn map_rows(a: FlexTensor, b: Option<FlexTensor>, row: usize, f: impl Fn(&[f32],
     let a = contiguous(a);
     let b = b.map(contiguous);
     let shape = a.layout().shape().clone();
-    let av = a.as_slice::<f32>().expect("f32, checked before the call");
-    let bv = b.as_ref().map_or(av, |b| b.as_slice::<f32>().expect("f32, checked before the call"));
+    let av = values(&a);
+    let bv = b.as_ref().map_or(av, values);
     assert_eq!(av.len(), bv.len(), "element-wise operands");
     let mut out = vec![0.0f32; av.len()];
     let rows = (CHUNK / row.max(1)).max(1) * row.max(1);
     out.par_chunks_mut(rows).zip(av.par_chunks(rows)).zip(bv.par_chunks(rows)).for_each(|((o, a), b)| f(a, b, o));
-    FlexTensor::from_data(burn::tensor::TensorData::new(out, shape))
+    tensor(out, shape)
 }
 
 fn sigmoid(x: f32) -> f32 {
@@ -127,35 +131,37 @@ impl FusedActivation for Flex {
     }
 }
 
+/// The backward step of an element-wise activation (SiLU or GELU): its
+/// gradient needs the input alone.
 #[derive(Debug)]
-struct SiluBackward;
+struct ElementwiseBackward {
+    gelu: bool,
+}
 
-impl<B: Backend + FusedActivation> Backward<B, 1> for SiluBackward {
+impl<B: Backend + FusedActivation> Backward<B, 1> for ElementwiseBackward {
     type State = NodeId;
 
     fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
         let [node_x] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
         let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(ops.state);
+        let backward = if self.gelu { B::fused_gelu_backward } else { B::fused_silu_backward };
         if let Some(node) = node_x {
-            grads.register::<B>(node.id, B::fused_silu_backward(x, grad));
+            grads.register::<B>(node.id, backward(x, grad));
         }
     }
 }
 
-#[derive(Debug)]
-struct GeluBackward;
-
-impl<B: Backend + FusedActivation> Backward<B, 1> for GeluBackward {
-    type State = NodeId;
-
-    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
-        let [node_x] = ops.parents;
-        let grad = grads.consume::<B>(&ops.node);
-        let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(ops.state);
-        if let Some(node) = node_x {
-            grads.register::<B>(node.id, B::fused_gelu_backward(x, grad));
+/// Runs an element-wise activation on the inner backend and records its
+/// backward step when the input is tracked.
+fn elementwise<B: Backend + FusedActivation, C: CheckpointStrategy>(gelu: bool, x: FloatTensor<Autodiff<B, C>>) -> FloatTensor<Autodiff<B, C>> {
+    let forward = if gelu { B::fused_gelu } else { B::fused_silu };
+    match (ElementwiseBackward { gelu }).prepare::<C>([x.node()]).compute_bound().stateful() {
+        OpsKind::Tracked(mut prep) => {
+            let state = prep.checkpoint(&x);
+            prep.finish(state, forward(x.into_primitive()))
         }
+        OpsKind::UnTracked(prep) => prep.finish(forward(x.into_primitive())),
     }
 }
 
@@ -177,31 +183,11 @@ impl<B: Backend + FusedActivation> Backward<B, 1> for SoftmaxBackward<B> {
 
 impl<B: Backend + FusedActivation, C: CheckpointStrategy> FusedActivation for Autodiff<B, C> {
     fn fused_silu(x: FloatTensor<Self>) -> FloatTensor<Self> {
-        match SiluBackward.prepare::<C>([x.node()]).compute_bound().stateful() {
-            OpsKind::Tracked(mut prep) => {
-                let state = prep.checkpoint(&x);
-                prep.finish(state, B::fused_silu(x.into_primitive()))
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::fused_silu(x.into_primitive())),
-        }
-    }
-
-    fn fused_silu_backward(_x: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
-        unreachable!("the backward pass calls the inner backend's")
+        elementwise::<B, C>(false, x)
     }
 
     fn fused_gelu(x: FloatTensor<Self>) -> FloatTensor<Self> {
-        match GeluBackward.prepare::<C>([x.node()]).compute_bound().stateful() {
-            OpsKind::Tracked(mut prep) => {
-                let state = prep.checkpoint(&x);
-                prep.finish(state, B::fused_gelu(x.into_primitive()))
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::fused_gelu(x.into_primitive())),
-        }
-    }
-
-    fn fused_gelu_backward(_x: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
-        unreachable!("the backward pass calls the inner backend's")
+        elementwise::<B, C>(true, x)
     }
 
     fn fused_softmax(x: FloatTensor<Self>) -> FloatTensor<Self> {
@@ -213,14 +199,6 @@ impl<B: Backend + FusedActivation, C: CheckpointStrategy> FusedActivation for Au
             OpsKind::UnTracked(prep) => prep.finish(B::fused_softmax(x.into_primitive())),
         }
     }
-
-    fn fused_softmax_backward(_y: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
-        unreachable!("the backward pass calls the inner backend's")
-    }
-}
-
-fn on_flex_f32<const D: usize>(x: &Tensor<D>) -> bool {
-    matches!(x.device().without_autodiff().as_dispatch(), DispatchDevice::Flex(_)) && x.dtype() == DType::F32
 }
 
 /// burn's `silu`, fused on flex.
@@ -256,11 +234,7 @@ mod tests {
     use burn::tensor::Distribution;
 
     fn close<const D: usize>(a: Tensor<D>, b: Tensor<D>, what: &str) {
-        let (a, b) = (a.into_data().try_to_vec::<f32>().unwrap(), b.into_data().try_to_vec::<f32>().unwrap());
-        assert_eq!(a.len(), b.len(), "{what}");
-        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
-            assert!((x - y).abs() < 1e-5 * (1.0 + y.abs()), "{what}[{i}]: {x} against burn's {y}");
-        }
+        crate::nn::flex_slices::assert_close(a, b, 1e-5, what);
     }
 
     /// Values and input gradients equal burn's composite ones, on a

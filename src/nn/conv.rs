@@ -11,39 +11,44 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::autodiff::NodeId;
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{backend_extension, Autodiff, Backend, DispatchDevice, Flex};
+use burn::backend::{backend_extension, Autodiff, Backend, Flex};
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
 use burn::nn::PaddingConfig2d;
-use burn::tensor::{DType, Shape, Tensor};
+use burn::tensor::Tensor;
 
 use super::conv_kernels::ConvGeometry;
+use super::flex_slices::{contiguous, on_flex_f32, tensor, values};
 
 #[backend_extension(Flex, Autodiff)]
 pub trait GemmConv: Backend {
     /// [B, C_in, H, W] -> [B, C_out, Ho, Wo], with a bias.
-    fn gemm_conv2d(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>, stride: [usize; 2], padding: [usize; 2]) -> FloatTensor<Self>;
+    fn gemm_conv2d(_x: FloatTensor<Self>, _weight: FloatTensor<Self>, _bias: FloatTensor<Self>, _stride: [usize; 2], _padding: [usize; 2]) -> FloatTensor<Self>;
     /// The gradients of x, the weight and the bias from the output's; each
     /// one `needed` says is not (a frozen weight, an input that is data) comes back empty.
     fn gemm_conv2d_grads(
-        x: FloatTensor<Self>,
-        weight: FloatTensor<Self>,
-        grad: FloatTensor<Self>,
-        stride: [usize; 2],
-        padding: [usize; 2],
-        needed: [bool; 3],
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+        _x: FloatTensor<Self>,
+        _weight: FloatTensor<Self>,
+        _grad: FloatTensor<Self>,
+        _stride: [usize; 2],
+        _padding: [usize; 2],
+        _needed: [bool; 3],
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        unreachable!("the backward step of a tracked operation calls the inner backend's")
+    }
     /// The transposed convolution [B, C_in, H, W] -> [B, C_out, Ho, Wo] of a
     /// weight [C_in, C_out, kh, kw], with a bias; `out` is [Ho, Wo].
-    fn gemm_conv_transpose2d(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>, stride: [usize; 2], padding: [usize; 2], out: [usize; 2]) -> FloatTensor<Self>;
+    fn gemm_conv_transpose2d(_x: FloatTensor<Self>, _weight: FloatTensor<Self>, _bias: FloatTensor<Self>, _stride: [usize; 2], _padding: [usize; 2], _out: [usize; 2]) -> FloatTensor<Self>;
     /// Its gradients of x, the weight and the bias from the output's, as `gemm_conv2d_grads`.
     fn gemm_conv_transpose2d_grads(
-        x: FloatTensor<Self>,
-        weight: FloatTensor<Self>,
-        grad: FloatTensor<Self>,
-        stride: [usize; 2],
-        padding: [usize; 2],
-        needed: [bool; 3],
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+        _x: FloatTensor<Self>,
+        _weight: FloatTensor<Self>,
+        _grad: FloatTensor<Self>,
+        _stride: [usize; 2],
+        _padding: [usize; 2],
+        _needed: [bool; 3],
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        unreachable!("the backward step of a tracked operation calls the inner backend's")
+    }
 }
 
 fn dims4(t: &FlexTensor) -> [usize; 4] {
@@ -51,21 +56,9 @@ fn dims4(t: &FlexTensor) -> [usize; 4] {
     [d[0], d[1], d[2], d[3]]
 }
 
-fn contiguous(t: FlexTensor) -> FlexTensor {
-    if t.is_contiguous() && t.layout().start_offset() == 0 { t } else { t.to_contiguous() }
-}
-
-fn values(t: &FlexTensor) -> &[f32] {
-    t.as_slice::<f32>().expect("contiguous f32, checked before the call")
-}
-
-fn flex(values: Vec<f32>, shape: impl Into<Shape>) -> FlexTensor {
-    FlexTensor::from_data(burn::tensor::TensorData::new(values, shape.into()))
-}
-
 /// Stands for a gradient nobody asked for.
 fn empty() -> FlexTensor {
-    flex(vec![], [0])
+    tensor(vec![], [0])
 }
 
 fn geometry(x: &FlexTensor, weight: &FlexTensor, stride: [usize; 2], padding: [usize; 2]) -> ConvGeometry {
@@ -85,22 +78,22 @@ impl GemmConv for Flex {
     fn gemm_conv2d(x: FlexTensor, weight: FlexTensor, bias: FlexTensor, stride: [usize; 2], padding: [usize; 2]) -> FlexTensor {
         let (x, weight, bias) = (contiguous(x), contiguous(weight), contiguous(bias));
         let g = geometry(&x, &weight, stride, padding);
-        flex(g.forward(values(&x), values(&weight), Some(values(&bias))), [g.batch, g.c_out, g.ho, g.wo])
+        tensor(g.forward(values(&x), values(&weight), Some(values(&bias))), [g.batch, g.c_out, g.ho, g.wo])
     }
 
     fn gemm_conv2d_grads(x: FlexTensor, weight: FlexTensor, grad: FlexTensor, stride: [usize; 2], padding: [usize; 2], needed: [bool; 3]) -> (FlexTensor, FlexTensor, FlexTensor) {
         let (x, weight, grad) = (contiguous(x), contiguous(weight), contiguous(grad));
         let g = geometry(&x, &weight, stride, padding);
-        let dx = needed[0].then(|| flex(g.backward_x(values(&weight), values(&grad)), dims4(&x)));
+        let dx = needed[0].then(|| tensor(g.backward_x(values(&weight), values(&grad)), dims4(&x)));
         let params = (needed[1] || needed[2]).then(|| g.backward_params(values(&x), values(&grad)));
-        let (dw, db) = params.map_or((None, None), |(dw, db)| (Some(flex(dw, dims4(&weight))), Some(flex(db, [g.c_out]))));
+        let (dw, db) = params.map_or((None, None), |(dw, db)| (Some(tensor(dw, dims4(&weight))), Some(tensor(db, [g.c_out]))));
         (dx.unwrap_or_else(empty), dw.unwrap_or_else(empty), db.unwrap_or_else(empty))
     }
 
     fn gemm_conv_transpose2d(x: FlexTensor, weight: FlexTensor, bias: FlexTensor, stride: [usize; 2], padding: [usize; 2], out: [usize; 2]) -> FlexTensor {
         let (x, weight, bias) = (contiguous(x), contiguous(weight), contiguous(bias));
         let g = transposed_geometry(dims4(&x), dims4(&weight), stride, padding, out).expect("shapes checked before the call");
-        flex(g.transposed(values(&x), values(&weight), Some(values(&bias))), [g.batch, g.c_in, g.h, g.w])
+        tensor(g.transposed(values(&x), values(&weight), Some(values(&bias))), [g.batch, g.c_in, g.h, g.w])
     }
 
     fn gemm_conv_transpose2d_grads(x: FlexTensor, weight: FlexTensor, grad: FlexTensor, stride: [usize; 2], padding: [usize; 2], needed: [bool; 3]) -> (FlexTensor, FlexTensor, FlexTensor) {
@@ -108,15 +101,18 @@ impl GemmConv for Flex {
         let out = dims4(&grad);
         let g = transposed_geometry(dims4(&x), dims4(&weight), stride, padding, [out[2], out[3]]).expect("shapes checked before the call");
         // The convolution's forward pass and its weight gradient, with the roles of input and output swapped.
-        let dx = needed[0].then(|| flex(g.forward(values(&grad), values(&weight), None), dims4(&x)));
-        let dw = needed[1].then(|| flex(g.backward_params(values(&grad), values(&x)).0, dims4(&weight)));
-        let db = needed[2].then(|| flex(ConvGeometry::channel_sums(values(&grad), g.batch, g.c_in), [g.c_in]));
+        let dx = needed[0].then(|| tensor(g.forward(values(&grad), values(&weight), None), dims4(&x)));
+        let dw = needed[1].then(|| tensor(g.backward_params(values(&grad), values(&x)).0, dims4(&weight)));
+        let db = needed[2].then(|| tensor(ConvGeometry::channel_sums(values(&grad), g.batch, g.c_in), [g.c_in]));
         (dx.unwrap_or_else(empty), dw.unwrap_or_else(empty), db.unwrap_or_else(empty))
     }
 }
 
+/// The backward step of either convolution: which one, and its stride and padding.
 #[derive(Debug)]
-struct GemmConvBackward;
+struct GemmConvBackward {
+    transposed: bool,
+}
 
 impl<B: Backend + GemmConv> Backward<B, 3> for GemmConvBackward {
     type State = (NodeId, NodeId, [usize; 2], [usize; 2]);
@@ -128,7 +124,8 @@ impl<B: Backend + GemmConv> Backward<B, 3> for GemmConvBackward {
         let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(x_state);
         let weight = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(weight_state);
         let needed = [node_x.is_some(), node_weight.is_some(), node_bias.is_some()];
-        let (dx, dw, db) = B::gemm_conv2d_grads(x, weight, grad, stride, padding, needed);
+        let grads_of = if self.transposed { B::gemm_conv_transpose2d_grads } else { B::gemm_conv2d_grads };
+        let (dx, dw, db) = grads_of(x, weight, grad, stride, padding, needed);
         for (node, g) in [(node_x, dx), (node_weight, dw), (node_bias, db)] {
             if let Some(node) = node {
                 grads.register::<B>(node.id, g);
@@ -137,79 +134,32 @@ impl<B: Backend + GemmConv> Backward<B, 3> for GemmConvBackward {
     }
 }
 
-#[derive(Debug)]
-struct GemmConvTransposeBackward;
-
-impl<B: Backend + GemmConv> Backward<B, 3> for GemmConvTransposeBackward {
-    type State = (NodeId, NodeId, [usize; 2], [usize; 2]);
-
-    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
-        let [node_x, node_weight, node_bias] = ops.parents;
-        let grad = grads.consume::<B>(&ops.node);
-        let (x_state, weight_state, stride, padding) = ops.state;
-        let x = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(x_state);
-        let weight = checkpointer.retrieve_node_output::<B::FloatTensorPrimitive>(weight_state);
-        let needed = [node_x.is_some(), node_weight.is_some(), node_bias.is_some()];
-        let (dx, dw, db) = B::gemm_conv_transpose2d_grads(x, weight, grad, stride, padding, needed);
-        for (node, g) in [(node_x, dx), (node_weight, dw), (node_bias, db)] {
-            if let Some(node) = node {
-                grads.register::<B>(node.id, g);
-            }
+/// Runs `forward` on the inner backend and records the backward step
+/// (the input and the weight kept for it) when any input is tracked.
+fn tracked<B: Backend + GemmConv, C: CheckpointStrategy>(
+    transposed: bool,
+    [x, weight, bias]: [FloatTensor<Autodiff<B, C>>; 3],
+    stride: [usize; 2],
+    padding: [usize; 2],
+    forward: impl FnOnce(B::FloatTensorPrimitive, B::FloatTensorPrimitive, B::FloatTensorPrimitive) -> B::FloatTensorPrimitive,
+) -> FloatTensor<Autodiff<B, C>> {
+    match (GemmConvBackward { transposed }).prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
+        OpsKind::Tracked(mut prep) => {
+            let state = (prep.checkpoint(&x), prep.checkpoint(&weight), stride, padding);
+            prep.finish(state, forward(x.into_primitive(), weight.into_primitive(), bias.into_primitive()))
         }
+        OpsKind::UnTracked(prep) => prep.finish(forward(x.into_primitive(), weight.into_primitive(), bias.into_primitive())),
     }
 }
 
 impl<B: Backend + GemmConv, C: CheckpointStrategy> GemmConv for Autodiff<B, C> {
     fn gemm_conv2d(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>, stride: [usize; 2], padding: [usize; 2]) -> FloatTensor<Self> {
-        match GemmConvBackward.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
-            OpsKind::Tracked(mut prep) => {
-                let x_state = prep.checkpoint(&x);
-                let weight_state = prep.checkpoint(&weight);
-                prep.finish((x_state, weight_state, stride, padding), B::gemm_conv2d(x.into_primitive(), weight.into_primitive(), bias.into_primitive(), stride, padding))
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::gemm_conv2d(x.into_primitive(), weight.into_primitive(), bias.into_primitive(), stride, padding)),
-        }
-    }
-
-    fn gemm_conv2d_grads(
-        _x: FloatTensor<Self>,
-        _weight: FloatTensor<Self>,
-        _grad: FloatTensor<Self>,
-        _stride: [usize; 2],
-        _padding: [usize; 2],
-        _needed: [bool; 3],
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
-        unreachable!("the backward pass calls the inner backend's gradients")
+        tracked::<B, C>(false, [x, weight, bias], stride, padding, |x, w, b| B::gemm_conv2d(x, w, b, stride, padding))
     }
 
     fn gemm_conv_transpose2d(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>, stride: [usize; 2], padding: [usize; 2], out: [usize; 2]) -> FloatTensor<Self> {
-        match GemmConvTransposeBackward.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
-            OpsKind::Tracked(mut prep) => {
-                let x_state = prep.checkpoint(&x);
-                let weight_state = prep.checkpoint(&weight);
-                prep.finish(
-                    (x_state, weight_state, stride, padding),
-                    B::gemm_conv_transpose2d(x.into_primitive(), weight.into_primitive(), bias.into_primitive(), stride, padding, out),
-                )
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::gemm_conv_transpose2d(x.into_primitive(), weight.into_primitive(), bias.into_primitive(), stride, padding, out)),
-        }
+        tracked::<B, C>(true, [x, weight, bias], stride, padding, |x, w, b| B::gemm_conv_transpose2d(x, w, b, stride, padding, out))
     }
-
-    fn gemm_conv_transpose2d_grads(
-        _x: FloatTensor<Self>,
-        _weight: FloatTensor<Self>,
-        _grad: FloatTensor<Self>,
-        _stride: [usize; 2],
-        _padding: [usize; 2],
-        _needed: [bool; 3],
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
-        unreachable!("the backward pass calls the inner backend's gradients")
-    }
-}
-
-fn on_flex_f32(x: &Tensor<4>) -> bool {
-    matches!(x.device().without_autodiff().as_dispatch(), DispatchDevice::Flex(_)) && x.dtype() == DType::F32
 }
 
 /// `conv.forward(x)`, through genflow's kernels where they apply.
@@ -256,11 +206,7 @@ mod tests {
     use burn::tensor::Distribution;
 
     fn close(a: Tensor<4>, b: Tensor<4>, what: &str) {
-        let (a, b) = (a.into_data().try_to_vec::<f32>().unwrap(), b.into_data().try_to_vec::<f32>().unwrap());
-        assert_eq!(a.len(), b.len(), "{what}");
-        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
-            assert!((x - y).abs() < 1e-4 * (1.0 + y.abs()), "{what}[{i}]: {x} against burn's {y}");
-        }
+        crate::nn::flex_slices::assert_close(a, b, 1e-4, what);
     }
 
     fn flat<const D: usize>(t: Tensor<D>) -> Tensor<4> {

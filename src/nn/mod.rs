@@ -12,6 +12,7 @@ pub mod dense;
 mod device;
 mod ema;
 mod embedding;
+mod flex_slices;
 mod lora;
 mod norm;
 mod optim_state;

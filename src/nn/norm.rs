@@ -14,37 +14,29 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::autodiff::NodeId;
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{backend_extension, Autodiff, AutodiffBackend, Backend, DispatchDevice, Flex};
+use burn::backend::{backend_extension, Autodiff, AutodiffBackend, Backend, Flex};
 use burn::nn::GroupNorm;
-use burn::tensor::{DType, Tensor, TensorData};
+use burn::tensor::Tensor;
 use rayon::prelude::*;
+
+use super::flex_slices::{contiguous, on_flex_f32, tensor, values};
 
 #[backend_extension(Flex, Autodiff)]
 pub trait FusedGroupNorm: Backend {
     /// x: [B, C, ...] normalised over each of `groups` groups of channels,
     /// then scaled and shifted per channel: (y, per-(image, group) mean and
     /// reciprocal deviation, [B groups, 2]).
-    fn fused_group_norm(x: FloatTensor<Self>, gamma: FloatTensor<Self>, beta: FloatTensor<Self>, groups: usize, epsilon: f64) -> (FloatTensor<Self>, FloatTensor<Self>);
+    fn fused_group_norm(_x: FloatTensor<Self>, _gamma: FloatTensor<Self>, _beta: FloatTensor<Self>, _groups: usize, _epsilon: f64) -> (FloatTensor<Self>, FloatTensor<Self>);
     /// The gradients of x, gamma and beta from the output's.
     fn fused_group_norm_backward(
-        x: FloatTensor<Self>,
-        gamma: FloatTensor<Self>,
-        stats: FloatTensor<Self>,
-        grad: FloatTensor<Self>,
-        groups: usize,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
-}
-
-fn contiguous(t: FlexTensor) -> FlexTensor {
-    if t.is_contiguous() && t.layout().start_offset() == 0 { t } else { t.to_contiguous() }
-}
-
-fn values(t: &FlexTensor) -> &[f32] {
-    t.as_slice::<f32>().expect("contiguous f32, checked before the call")
-}
-
-fn flex(values: Vec<f32>, shape: impl Into<burn::tensor::Shape>) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, shape.into()))
+        _x: FloatTensor<Self>,
+        _gamma: FloatTensor<Self>,
+        _stats: FloatTensor<Self>,
+        _grad: FloatTensor<Self>,
+        _groups: usize,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        unreachable!("the backward step of a tracked operation calls the inner backend's")
+    }
 }
 
 /// (images, channels, positions per channel) of [B, C, ...].
@@ -75,7 +67,7 @@ impl FusedGroupNorm for Flex {
             }
             st.copy_from_slice(&[mean as f32, rstd as f32]);
         });
-        (flex(y, x.layout().shape().clone()), flex(stats, [b * groups, 2]))
+        (tensor(y, x.layout().shape().clone()), tensor(stats, [b * groups, 2]))
     }
 
     fn fused_group_norm_backward(x: FlexTensor, gamma: FlexTensor, stats: FlexTensor, grad: FlexTensor, groups: usize) -> (FlexTensor, FlexTensor, FlexTensor) {
@@ -129,7 +121,7 @@ impl FusedGroupNorm for Flex {
                 dbeta[first_channel + k] += bt[k];
             }
         }
-        (flex(dx, x.layout().shape().clone()), flex(dgamma, [c]), flex(dbeta, [c]))
+        (tensor(dx, x.layout().shape().clone()), tensor(dgamma, [c]), tensor(dbeta, [c]))
     }
 }
 
@@ -170,21 +162,11 @@ impl<B: Backend + FusedGroupNorm, C: CheckpointStrategy> FusedGroupNorm for Auto
             }
         }
     }
-
-    fn fused_group_norm_backward(
-        _x: FloatTensor<Self>,
-        _gamma: FloatTensor<Self>,
-        _stats: FloatTensor<Self>,
-        _grad: FloatTensor<Self>,
-        _groups: usize,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
-        unreachable!("the backward pass calls the inner backend's")
-    }
 }
 
 /// `norm.forward(x)`, fused on flex.
 pub fn group_norm_forward<const D: usize>(norm: &GroupNorm, x: Tensor<D>) -> Tensor<D> {
-    let on_flex = matches!(x.device().without_autodiff().as_dispatch(), DispatchDevice::Flex(_)) && x.dtype() == DType::F32;
+    let on_flex = on_flex_f32(&x);
     match (&norm.gamma, &norm.beta) {
         (Some(gamma), Some(beta)) if on_flex && norm.affine && D >= 3 && x.dims()[1] == norm.num_channels && norm.num_channels % norm.num_groups == 0 => {
             let (y, _) = <burn::backend::Dispatch as FusedGroupNorm>::fused_group_norm(x.into_dispatch(), gamma.val().into_dispatch(), beta.val().into_dispatch(), norm.num_groups, norm.epsilon);
@@ -201,11 +183,7 @@ mod tests {
     use burn::tensor::Distribution;
 
     fn close<const D: usize>(a: Tensor<D>, b: Tensor<D>, what: &str) {
-        let (a, b) = (a.into_data().try_to_vec::<f32>().unwrap(), b.into_data().try_to_vec::<f32>().unwrap());
-        assert_eq!(a.len(), b.len(), "{what}");
-        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
-            assert!((x - y).abs() < 2e-4 * (1.0 + y.abs()), "{what}[{i}]: {x} against burn's {y}");
-        }
+        crate::nn::flex_slices::assert_close(a, b, 2e-4, what);
     }
 
     /// Values and the gradients of the input, gamma and beta equal burn's
