@@ -25,6 +25,19 @@ pub enum FlowBenchStage {
     Generate,
 }
 
+impl FlowBenchStage {
+    /// The stage's name in the summary (and train-flow's).
+    fn name(self) -> &'static str {
+        match self {
+            Self::Vae => "vae",
+            Self::Spatial => "spatial",
+            Self::Motion => "motion",
+            Self::Joint => "joint",
+            Self::Generate => "generate",
+        }
+    }
+}
+
 #[derive(Serialize)]
 pub struct FlowBench {
     pub training: Vec<FlowBenchRow>,
@@ -70,18 +83,14 @@ pub fn run(cfg: &crate::config::Config, label: &'static str, steps: usize, paper
                 let g = GradientsParams::from_grads(loss.backward(), &ae);
                 ae = opt.step(1e-4, ae, g);
             }
-            out.training.push(FlowBenchRow { config: name, stage: "vae", batch: b, steps_per_s: rate(steps, start) });
+            out.training.push(FlowBenchRow { config: name, stage: FlowBenchStage::Vae.name(), batch: b, steps_per_s: rate(steps, start) });
         }
         // Denoiser: single frames (spatial), sequences with the spatial base
         // frozen (motion), and sequences with everything trained (joint).
-        let stages = [
-            (FlowBenchStage::Spatial, "spatial", 1, false, cfg.flow.spatial.batch),
-            (FlowBenchStage::Motion, "motion", t, true, cfg.flow.motion.batch),
-            (FlowBenchStage::Joint, "joint", t, true, cfg.flow.joint.batch),
-        ];
-        for (_, stage, frames, motion, b) in stages.into_iter().filter(|s| timed(s.0)) {
+        let stages = [(FlowBenchStage::Spatial, 1, false, cfg.flow.spatial.batch), (FlowBenchStage::Motion, t, true, cfg.flow.motion.batch), (FlowBenchStage::Joint, t, true, cfg.flow.joint.batch)];
+        for (stage, frames, motion, b) in stages.into_iter().filter(|s| timed(s.0)) {
             let mut den = m.init_denoiser(size, &ad);
-            if stage == "motion" {
+            if stage == FlowBenchStage::Motion {
                 den.unet = den.unet.freeze_spatial();
                 den.conditioning = den.conditioning.no_grad();
             }
@@ -95,13 +104,13 @@ pub fn run(cfg: &crate::config::Config, label: &'static str, steps: usize, paper
                 let c = den.condition(&conds, w, None, &ad);
                 let ts: Vec<usize> = (0..b).map(|i| 100 + i).collect();
                 let mut loss = (den.unet.forward_with(x.clone(), &ts, c.tokens, c.embedding, motion) - x).powi_scalar(2).mean();
-                if let Some(end) = c.end.filter(|_| stage != "motion") {
+                if let Some(end) = c.end.filter(|_| stage != FlowBenchStage::Motion) {
                     loss = loss + end.powi_scalar(2).mean();
                 }
                 let g = GradientsParams::from_grads(loss.backward(), &den);
                 den = opt.step(1e-4, den, g);
             }
-            out.training.push(FlowBenchRow { config: name, stage, batch: b, steps_per_s: rate(steps, start) });
+            out.training.push(FlowBenchRow { config: name, stage: stage.name(), batch: b, steps_per_s: rate(steps, start) });
         }
         if !timed(FlowBenchStage::Generate) {
             continue;

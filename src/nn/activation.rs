@@ -28,19 +28,19 @@ const CHUNK: usize = 1 << 14;
 #[backend_extension(Flex, Autodiff)]
 pub trait FusedActivation: Backend {
     /// x sigmoid(x), element-wise.
-    fn fused_silu(_x: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn fused_silu(x: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The input's gradient from the output's.
     fn fused_silu_backward(_x: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
         unreachable!("the backward step of a tracked operation calls the inner backend's")
     }
     /// x Phi(x) (the exact GELU, burn's), element-wise.
-    fn fused_gelu(_x: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn fused_gelu(x: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The input's gradient from the output's.
     fn fused_gelu_backward(_x: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
         unreachable!("the backward step of a tracked operation calls the inner backend's")
     }
     /// The softmax along the last dimension.
-    fn fused_softmax(_x: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn fused_softmax(x: FloatTensor<Self>) -> FloatTensor<Self>;
     /// The input's gradient from the softmax's output and the output's gradient.
     fn fused_softmax_backward(_y: FloatTensor<Self>, _grad: FloatTensor<Self>) -> FloatTensor<Self> {
         unreachable!("the backward step of a tracked operation calls the inner backend's")

@@ -22,7 +22,7 @@ use super::flex_slices::{contiguous, on_flex_f32, tensor, values};
 #[backend_extension(Flex, Autodiff)]
 pub trait GemmConv: Backend {
     /// [B, C_in, H, W] -> [B, C_out, Ho, Wo], with a bias.
-    fn gemm_conv2d(_x: FloatTensor<Self>, _weight: FloatTensor<Self>, _bias: FloatTensor<Self>, _stride: [usize; 2], _padding: [usize; 2]) -> FloatTensor<Self>;
+    fn gemm_conv2d(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>, stride: [usize; 2], padding: [usize; 2]) -> FloatTensor<Self>;
     /// The gradients of x, the weight and the bias from the output's; each
     /// one `needed` says is not (a frozen weight, an input that is data) comes back empty.
     fn gemm_conv2d_grads(
@@ -37,7 +37,7 @@ pub trait GemmConv: Backend {
     }
     /// The transposed convolution [B, C_in, H, W] -> [B, C_out, Ho, Wo] of a
     /// weight [C_in, C_out, kh, kw], with a bias; `out` is [Ho, Wo].
-    fn gemm_conv_transpose2d(_x: FloatTensor<Self>, _weight: FloatTensor<Self>, _bias: FloatTensor<Self>, _stride: [usize; 2], _padding: [usize; 2], _out: [usize; 2]) -> FloatTensor<Self>;
+    fn gemm_conv_transpose2d(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>, stride: [usize; 2], padding: [usize; 2], out: [usize; 2]) -> FloatTensor<Self>;
     /// Its gradients of x, the weight and the bias from the output's, as `gemm_conv2d_grads`.
     fn gemm_conv_transpose2d_grads(
         _x: FloatTensor<Self>,

@@ -26,7 +26,7 @@ pub trait FusedGroupNorm: Backend {
     /// x: [B, C, ...] normalised over each of `groups` groups of channels,
     /// then scaled and shifted per channel: (y, per-(image, group) mean and
     /// reciprocal deviation, [B groups, 2]).
-    fn fused_group_norm(_x: FloatTensor<Self>, _gamma: FloatTensor<Self>, _beta: FloatTensor<Self>, _groups: usize, _epsilon: f64) -> (FloatTensor<Self>, FloatTensor<Self>);
+    fn fused_group_norm(x: FloatTensor<Self>, gamma: FloatTensor<Self>, beta: FloatTensor<Self>, groups: usize, epsilon: f64) -> (FloatTensor<Self>, FloatTensor<Self>);
     /// The gradients of x, gamma and beta from the output's.
     fn fused_group_norm_backward(
         _x: FloatTensor<Self>,
