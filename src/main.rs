@@ -659,7 +659,27 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// glibc hands freed blocks above its mmap threshold and the heap's free
+/// top back to the kernel; a training step that frees and reallocates its
+/// activations then faults every page in again, zeroed (page faults and
+/// memset were 10% of a flow-model step in perf). Serving every block from
+/// the heap and never trimming it keeps freed memory for the next step, at
+/// the cost of holding the peak one step reaches (about 120 MB for the
+/// flow model's; measured with and without: the same within 5%).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_freed_memory() {
+    // SAFETY: mallopt only changes allocator parameters; called before any thread starts.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_MAX, 0);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn keep_freed_memory() {}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(
         tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
     ).init();

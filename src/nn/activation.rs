@@ -20,6 +20,7 @@ use burn::backend::{backend_extension, Autodiff, Backend, Flex};
 use burn::tensor::Tensor;
 use rayon::prelude::*;
 
+use super::fast_math::{erf, exp, sigmoid};
 use super::flex_slices::{contiguous, on_flex_f32, tensor, values};
 
 /// Values per thread's share of an element-wise pass.
@@ -61,15 +62,35 @@ fn map_rows(a: FlexTensor, b: Option<FlexTensor>, row: usize, f: impl Fn(&[f32],
     tensor(out, shape)
 }
 
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
+/// Sums in eight interleaved partial sums, added in a fixed order: a
+/// sequential f32 sum cannot use vector lanes (its order is its result).
+fn lane_sum(x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let mut chunks = x.chunks_exact(8);
+    for c in &mut chunks {
+        acc.iter_mut().zip(c).for_each(|(a, &v)| *a += v);
+    }
+    chunks.remainder().iter().fold(acc.iter().sum::<f32>(), |s, &v| s + v)
+}
+
+/// The dot product, summed as `lane_sum` sums.
+fn lane_dot(x: &[f32], y: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (mut xs, mut ys) = (x.chunks_exact(8), y.chunks_exact(8));
+    for (a, b) in (&mut xs).zip(&mut ys) {
+        for i in 0..8 {
+            acc[i] += a[i] * b[i];
+        }
+    }
+    xs.remainder().iter().zip(ys.remainder()).fold(acc.iter().sum::<f32>(), |s, (a, b)| s + a * b)
 }
 
 const INV_SQRT_2PI: f32 = 0.398_942_3;
 
-/// Phi(x), with flex's own erf (so that the values are its GELU's).
+/// Phi(x).
+#[inline(always)]
 fn normal_cdf(x: f32) -> f32 {
-    0.5 * (1.0 + burn::backend::flex::ops::unary::erf_f32(x * std::f32::consts::FRAC_1_SQRT_2))
+    0.5 * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2))
 }
 
 fn last_dim(t: &FlexTensor) -> usize {
@@ -98,7 +119,7 @@ impl FusedActivation for Flex {
     fn fused_gelu_backward(x: FlexTensor, grad: FlexTensor) -> FlexTensor {
         map_rows(x, Some(grad), 1, |x, g, dx| {
             for ((d, &x), &g) in dx.iter_mut().zip(x).zip(g) {
-                *d = g * (normal_cdf(x) + x * INV_SQRT_2PI * (-0.5 * x * x).exp());
+                *d = g * (normal_cdf(x) + x * INV_SQRT_2PI * exp(-0.5 * x * x));
             }
         })
     }
@@ -108,12 +129,9 @@ impl FusedActivation for Flex {
         map_rows(x, None, n, move |x, _, y| {
             for (x, y) in x.chunks(n).zip(y.chunks_mut(n)) {
                 let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let mut sum = 0.0;
-                for (y, &x) in y.iter_mut().zip(x) {
-                    *y = (x - max).exp();
-                    sum += *y;
-                }
-                y.iter_mut().for_each(|y| *y /= sum);
+                y.iter_mut().zip(x).for_each(|(y, &x)| *y = exp(x - max));
+                let inv = 1.0 / lane_sum(y);
+                y.iter_mut().for_each(|y| *y *= inv);
             }
         })
     }
@@ -122,7 +140,7 @@ impl FusedActivation for Flex {
         let n = last_dim(&y);
         map_rows(y, Some(grad), n, move |y, g, dx| {
             for ((y, g), dx) in y.chunks(n).zip(g.chunks(n)).zip(dx.chunks_mut(n)) {
-                let dot: f32 = y.iter().zip(g).map(|(y, g)| y * g).sum();
+                let dot = lane_dot(y, g);
                 for ((d, &y), &g) in dx.iter_mut().zip(y).zip(g) {
                     *d = y * (g - dot);
                 }

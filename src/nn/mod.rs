@@ -12,6 +12,7 @@ pub mod dense;
 mod device;
 mod ema;
 mod embedding;
+pub mod fast_math;
 mod flex_slices;
 mod lora;
 mod norm;
