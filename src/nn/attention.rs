@@ -4,7 +4,8 @@
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
-use super::{softmax_last, LoraLinear, LoraLinearConfig};
+use super::attention_kernel::multi_head_attention;
+use super::{LoraLinear, LoraLinearConfig};
 
 #[derive(Module, Debug)]
 pub struct Attention {
@@ -81,17 +82,11 @@ impl Attention {
     /// the same), which needs no copies of the keys and values.
     pub fn forward_shared(&self, x: Tensor<3>, context: Tensor<3>, per_context: usize) -> Tensor<3> {
         let [n, l, d] = x.dims();
-        let [b, m, _] = context.dims();
+        let b = context.dims()[0];
         assert_eq!(n, b * per_context, "{n} query rows for {b} contexts of {per_context}");
-        let h = self.heads;
-        let dh = d / h;
-        let split = |t: Tensor<3>, len: usize| t.reshape([b, len, h, dh]).swap_dims(1, 2);
-        let q = split(self.q.forward(x).reshape([b, per_context * l, d]), per_context * l);
-        let k = split(self.k.forward(context.clone()), m);
-        let v = split(self.v.forward(context), m);
-        let scores = q.matmul(k.swap_dims(2, 3)).mul_scalar(1.0 / (dh as f32).sqrt());
-        let y = softmax_last(scores).matmul(v);
-        self.out.forward(y.swap_dims(1, 2).reshape([n, l, d]))
+        let q = self.q.forward(x).reshape([b, per_context * l, d]);
+        let y = multi_head_attention(q, self.k.forward(context.clone()), self.v.forward(context), self.heads);
+        self.out.forward(y.reshape([n, l, d]))
     }
 }
 

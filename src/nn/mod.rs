@@ -5,6 +5,7 @@
 
 mod activation;
 mod attention;
+pub mod attention_kernel;
 mod checkpoint;
 mod conv;
 pub mod conv_kernels;
