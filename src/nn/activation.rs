@@ -20,7 +20,7 @@ use burn::backend::{backend_extension, Autodiff, Backend, Flex};
 use burn::tensor::Tensor;
 use rayon::prelude::*;
 
-use super::fast_math::{erf, exp, sigmoid};
+use super::fast_math::{erf, erf_with_gauss, exp, sigmoid, wide_fn};
 use super::flex_slices::{contiguous, on_flex_f32, tensor, values};
 
 /// Values per thread's share of an element-wise pass.
@@ -64,6 +64,7 @@ fn map_rows(a: FlexTensor, b: Option<FlexTensor>, row: usize, f: impl Fn(&[f32],
 
 /// Sums in eight interleaved partial sums, added in a fixed order: a
 /// sequential f32 sum cannot use vector lanes (its order is its result).
+#[inline(always)]
 fn lane_sum(x: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let mut chunks = x.chunks_exact(8);
@@ -74,6 +75,7 @@ fn lane_sum(x: &[f32]) -> f32 {
 }
 
 /// The dot product, summed as `lane_sum` sums.
+#[inline(always)]
 fn lane_dot(x: &[f32], y: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let (mut xs, mut ys) = (x.chunks_exact(8), y.chunks_exact(8));
@@ -98,54 +100,98 @@ fn last_dim(t: &FlexTensor) -> usize {
     if d.num_dims() == 0 { 1 } else { d[d.num_dims() - 1] }
 }
 
+wide_fn! {
+    fn silu_values(x: &[f32], y: &mut [f32]) {
+        for (y, &x) in y.iter_mut().zip(x) {
+            *y = x * sigmoid(x);
+        }
+    }
+}
+
+wide_fn! {
+    fn silu_grads(x: &[f32], g: &[f32], dx: &mut [f32]) {
+        for ((d, &x), &g) in dx.iter_mut().zip(x).zip(g) {
+            let s = sigmoid(x);
+            *d = g * s * (1.0 + x * (1.0 - s));
+        }
+    }
+}
+
+wide_fn! {
+    fn gelu_values(x: &[f32], y: &mut [f32]) {
+        for (y, &x) in y.iter_mut().zip(x) {
+            *y = x * normal_cdf(x);
+        }
+    }
+}
+
+wide_fn! {
+    fn gelu_grads(x: &[f32], g: &[f32], dx: &mut [f32]) {
+        for ((d, &x), &g) in dx.iter_mut().zip(x).zip(g) {
+            // Phi(x) and the density share e^(-x^2 / 2).
+            let z = x * std::f32::consts::FRAC_1_SQRT_2;
+            let gauss = exp(-z * z);
+            let cdf = 0.5 * (1.0 + erf_with_gauss(z, gauss));
+            *d = g * (cdf + x * INV_SQRT_2PI * gauss);
+        }
+    }
+}
+
+wide_fn! {
+    /// The softmax of each `n`-long row, in place.
+    pub(crate) fn softmax_in_place(y: &mut [f32], n: usize) {
+        for y in y.chunks_mut(n) {
+            let max = y.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            for y in y.iter_mut() {
+                *y = exp(*y - max);
+            }
+            let inv = 1.0 / lane_sum(y);
+            for y in y.iter_mut() {
+                *y *= inv;
+            }
+        }
+    }
+}
+
+wide_fn! {
+    fn softmax_grads(y: &[f32], g: &[f32], dx: &mut [f32], n: usize) {
+        for ((y, g), dx) in y.chunks(n).zip(g.chunks(n)).zip(dx.chunks_mut(n)) {
+            let dot = lane_dot(y, g);
+            for ((d, &y), &g) in dx.iter_mut().zip(y).zip(g) {
+                *d = y * (g - dot);
+            }
+        }
+    }
+}
+
 impl FusedActivation for Flex {
     fn fused_silu(x: FlexTensor) -> FlexTensor {
-        map_rows(x, None, 1, |x, _, y| y.iter_mut().zip(x).for_each(|(y, &x)| *y = x * sigmoid(x)))
+        map_rows(x, None, 1, |x, _, y| silu_values(x, y))
     }
 
     fn fused_silu_backward(x: FlexTensor, grad: FlexTensor) -> FlexTensor {
-        map_rows(x, Some(grad), 1, |x, g, dx| {
-            for ((d, &x), &g) in dx.iter_mut().zip(x).zip(g) {
-                let s = sigmoid(x);
-                *d = g * s * (1.0 + x * (1.0 - s));
-            }
-        })
+        map_rows(x, Some(grad), 1, silu_grads)
     }
 
     fn fused_gelu(x: FlexTensor) -> FlexTensor {
-        map_rows(x, None, 1, |x, _, y| y.iter_mut().zip(x).for_each(|(y, &x)| *y = x * normal_cdf(x)))
+        map_rows(x, None, 1, |x, _, y| gelu_values(x, y))
     }
 
     fn fused_gelu_backward(x: FlexTensor, grad: FlexTensor) -> FlexTensor {
-        map_rows(x, Some(grad), 1, |x, g, dx| {
-            for ((d, &x), &g) in dx.iter_mut().zip(x).zip(g) {
-                *d = g * (normal_cdf(x) + x * INV_SQRT_2PI * exp(-0.5 * x * x));
-            }
-        })
+        map_rows(x, Some(grad), 1, gelu_grads)
     }
 
     fn fused_softmax(x: FlexTensor) -> FlexTensor {
         let n = last_dim(&x);
         map_rows(x, None, n, move |x, _, y| {
-            for (x, y) in x.chunks(n).zip(y.chunks_mut(n)) {
-                let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                y.iter_mut().zip(x).for_each(|(y, &x)| *y = exp(x - max));
-                let inv = 1.0 / lane_sum(y);
-                y.iter_mut().for_each(|y| *y *= inv);
-            }
+            y.copy_from_slice(x);
+            softmax_in_place(y, n)
         })
     }
 
     fn fused_softmax_backward(y: FlexTensor, grad: FlexTensor) -> FlexTensor {
         let n = last_dim(&y);
-        map_rows(y, Some(grad), n, move |y, g, dx| {
-            for ((y, g), dx) in y.chunks(n).zip(g.chunks(n)).zip(dx.chunks_mut(n)) {
-                let dot = lane_dot(y, g);
-                for ((d, &y), &g) in dx.iter_mut().zip(y).zip(g) {
-                    *d = y * (g - dot);
-                }
-            }
-        })
+        map_rows(y, Some(grad), n, move |y, g, dx| softmax_grads(y, g, dx, n))
     }
 }
 

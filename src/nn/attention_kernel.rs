@@ -23,7 +23,7 @@ use burn::tensor::Tensor;
 use gemm::Parallelism;
 use rayon::prelude::*;
 
-use super::fast_math::exp;
+use super::activation::softmax_in_place;
 use super::flex_slices::{contiguous, on_flex_f32, tensor, values};
 
 /// The sizes of one attention: `batch` items of `queries` query rows and
@@ -77,15 +77,6 @@ unsafe fn product(m: usize, n: usize, k: usize, dst: View, lhs: View, rhs: View,
     }
 }
 
-fn softmax_rows(p: &mut [f32], n: usize) {
-    for row in p.chunks_mut(n) {
-        let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        row.iter_mut().for_each(|s| *s = exp(*s - max));
-        let inv = 1.0 / row.iter().sum::<f32>();
-        row.iter_mut().for_each(|s| *s *= inv);
-    }
-}
-
 impl AttentionShape {
     fn head_width(&self) -> usize {
         self.width / self.heads
@@ -134,7 +125,7 @@ impl AttentionShape {
             // probabilities and the output block are this task's alone.
             unsafe {
                 product(n, m, dh, probs, self.head(q, n, b, h), self.head(k, m, b, h).t(), self.scale());
-                softmax_rows(std::slice::from_raw_parts_mut(probs.at as *mut f32, n * m), m);
+                softmax_in_place(std::slice::from_raw_parts_mut(probs.at as *mut f32, n * m), m);
                 product(n, dh, m, self.head(ys.ptr(), n, b, h), probs, self.head(v, m, b, h), 1.0);
             }
         });

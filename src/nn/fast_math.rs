@@ -44,12 +44,19 @@ pub fn exp(x: f32) -> f32 {
 /// Both are computed and one chosen, so that the loop stays vectorised.
 #[inline(always)]
 pub fn erf(x: f32) -> f32 {
+    erf_with_gauss(x, exp(-x * x))
+}
+
+/// `erf(x)` given e^(-x^2), for callers that need that value anyway (the
+/// normal density in GELU's derivative).
+#[inline(always)]
+pub fn erf_with_gauss(x: f32, gauss: f32) -> f32 {
     const P: f32 = 0.327_591_1;
     const A: [f32; 5] = [0.254_829_6, -0.284_496_74, 1.421_413_8, -1.453_152_1, 1.061_405_4];
     let a = x.abs();
     let t = 1.0 / (1.0 + P * a);
     let poly = ((((A[4] * t + A[3]) * t + A[2]) * t + A[1]) * t + A[0]) * t;
-    let tail = 1.0 - poly * exp(-a * a);
+    let tail = 1.0 - poly * gauss;
     // 2/sqrt(pi) sum (-1)^n x^(2n+1) / (n! (2n+1)), n = 0..7, in Horner form in x^2.
     let x2 = a * a;
     let mut s = -1.0 / 75_600.0;
@@ -65,6 +72,33 @@ pub fn erf(x: f32) -> f32 {
 pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp(-x))
 }
+
+/// Defines a function whose body is compiled twice, for the baseline CPU and
+/// for AVX2, and runs the AVX2 copy where the CPU has it: loops over slices
+/// then use 8 lanes instead of 4. The values are the same bits either way
+/// (lane-wise IEEE arithmetic, no fused multiply-adds).
+macro_rules! wide_fn {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$meta])*
+        $vis fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            fn body($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                fn avx2($($arg: $ty),*) {
+                    body($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has the feature the copy is compiled for.
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            body($($arg),*)
+        }
+    };
+}
+pub(crate) use wide_fn;
 
 #[cfg(test)]
 mod tests {
@@ -102,6 +136,22 @@ mod tests {
         assert!(erf(0.0).abs() < 4e-7);
         assert_eq!(erf(-3.0), -erf(3.0));
         assert!(erf(f32::NAN).is_nan());
+    }
+
+    wide_fn! {
+        fn mixed(x: &[f32], y: &mut [f32]) {
+            y.iter_mut().zip(x).for_each(|(y, &x)| *y = erf(x) + exp(x) * sigmoid(x));
+        }
+    }
+
+    /// The AVX2 copy of a loop gives the baseline's bits.
+    #[test]
+    fn wide_loops_give_the_same_bits() {
+        let xs: Vec<f32> = grid(-30.0, 30.0, 10_007).collect();
+        let mut wide = vec![0.0; xs.len()];
+        mixed(&xs, &mut wide);
+        let baseline: Vec<f32> = xs.iter().map(|&x| erf(x) + exp(x) * sigmoid(x)).collect();
+        assert_eq!(wide, baseline);
     }
 
     #[test]
