@@ -90,8 +90,13 @@ impl ConvGeometry {
     const NARROW: usize = 16;
 
     /// For each kernel tap and output position, the input position it reads
-    /// within a channel's plane, or `PADDING`: [kh kw, Ho Wo].
+    /// within a channel's plane, or `PADDING`: [kh kw, Ho Wo]; empty where
+    /// the outputs are wide enough to copy as runs (the table is not read).
+    /// Built once per pass, not per group of images.
     fn taps(&self) -> Vec<u32> {
+        if self.wo >= Self::NARROW {
+            return Vec::new();
+        }
         let mut taps = Vec::with_capacity(self.kh * self.kw * self.n());
         for ki in 0..self.kh {
             for kj in 0..self.kw {
@@ -214,11 +219,11 @@ impl ConvGeometry {
 
     /// The column matrix of images `first..first + m`: [C_in kh kw, m Ho Wo]
     /// (one image of a 1 x 1 convolution is its own).
-    fn group_columns<'a>(&self, x: &'a [f32], first: usize, m: usize) -> Cow<'a, [f32]> {
+    fn group_columns<'a>(&self, x: &'a [f32], first: usize, m: usize, taps: &[u32]) -> Cow<'a, [f32]> {
         if self.pointwise() && m == 1 {
             return Cow::Borrowed(&x[first * self.x_len()..][..self.x_len()]);
         }
-        let (k, n, taps) = (self.k(), self.n(), self.taps());
+        let (k, n) = (self.k(), self.n());
         let mut cols = vec![0.0; k * m * n];
         for i in 0..m {
             let xb = &x[(first + i) * self.x_len()..][..self.x_len()];
@@ -227,7 +232,7 @@ impl ConvGeometry {
                     cols[row * m * n + i * n..][..n].copy_from_slice(src);
                 }
             } else {
-                self.im2col(xb, &mut cols, m * n, i * n, &taps);
+                self.im2col(xb, &mut cols, m * n, i * n, taps);
             }
         }
         Cow::Owned(cols)
@@ -260,6 +265,7 @@ impl ConvGeometry {
         self.check(x, weight);
         let (k, n) = (self.k(), self.n());
         let mut y = vec![0.0; self.batch * self.y_len()];
+        let taps = self.taps();
         self.per_group(&mut y, self.y_len(), |first, m, yg| {
             // One image's output is its own [C_out, N] matrix: the product writes it in place.
             let mut staged = if m == 1 { None } else { Some(vec![0.0; self.c_out * m * n]) };
@@ -269,7 +275,7 @@ impl ConvGeometry {
                     row.fill(v);
                 }
             }
-            let cols = self.group_columns(x, first, m);
+            let cols = self.group_columns(x, first, m, &taps);
             matmul(out, weight, &cols, self.c_out, k, m * n, false, false, bias.is_some());
             if let Some(out) = staged {
                 Self::from_channel_major(&out, yg, m, self.c_out, n);
@@ -283,6 +289,7 @@ impl ConvGeometry {
         assert_eq!(dy.len(), self.batch * self.y_len(), "conv output gradient");
         let (k, n) = (self.k(), self.n());
         let mut dx = vec![0.0; self.batch * self.x_len()];
+        let taps = self.taps();
         self.per_group(&mut dx, self.x_len(), |first, m, dxg| {
             let dyg = Self::to_channel_major(&dy[first * self.y_len()..][..m * self.y_len()], m, self.c_out, n);
             if self.pointwise() && m == 1 {
@@ -294,7 +301,6 @@ impl ConvGeometry {
             if self.pointwise() {
                 Self::from_channel_major(&cols, dxg, m, k, n);
             } else {
-                let taps = self.taps();
                 for (i, dxb) in dxg.chunks_mut(self.x_len()).enumerate() {
                     self.col2im(&cols, m * n, i * n, dxb, &taps);
                 }
@@ -308,9 +314,10 @@ impl ConvGeometry {
         assert_eq!(x.len(), self.batch * self.x_len(), "conv input");
         assert_eq!(dy.len(), self.batch * self.y_len(), "conv output gradient");
         let (k, n, g) = (self.k(), self.n(), self.images_per_group());
+        let taps = self.taps();
         let partial = |group: usize| {
             let (first, m) = (group * g, g.min(self.batch - group * g));
-            let cols = self.group_columns(x, first, m);
+            let cols = self.group_columns(x, first, m, &taps);
             let dyg = Self::to_channel_major(&dy[first * self.y_len()..][..m * self.y_len()], m, self.c_out, n);
             let mut dw = vec![0.0; self.c_out * k];
             matmul(&mut dw, &dyg, &cols, self.c_out, m * n, k, false, true, false);
