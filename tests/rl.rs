@@ -912,6 +912,37 @@ fn a_latched_subgoal_keeps_paying_after_the_release() {
     assert!(long.subgoal > 0.0 && long.reach == 0.0, "let go after 4 of 4 steps: {long:?}");
 }
 
+/// With `reward_params.subgoal_lift` the sub-goal term waits until the
+/// grasped mug is that high above its start; without it, the grasp is paid
+/// the step it first holds, the mug still on the table.
+#[test]
+fn a_subgoal_with_a_lift_is_paid_only_once_the_mug_is_off_the_table() {
+    // (the first step the task's grasp holds, the first step the sub-goal is paid, the mug's rise then)
+    let first_paid = |lift: f64| {
+        let mut env = expert_flow_env_with(|c| c.reward_params.subgoal_lift = lift);
+        env.reset(7, 0).unwrap();
+        let mug = env.env.task().object_bodies()[0];
+        let start_z = env.env.world().body_pos(mug)[2];
+        let mut expert = env.env.expert(ExpertNoise::NONE, 7);
+        let mut grasped = None;
+        for step in 0..100 {
+            let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
+            let out = env.step(&a).unwrap();
+            if env.env.phase().subgoal && grasped.is_none() {
+                grasped = Some(step);
+            }
+            if out.terms.subgoal > 0.0 {
+                return (grasped.expect("paid before the grasp"), step, env.env.world().body_pos(mug)[2] - start_z);
+            }
+        }
+        panic!("the expert's sub-goal was never paid with a lift of {lift} m");
+    };
+    let (grasp, paid, rise) = first_paid(0.0);
+    assert!(grasp == paid && rise < 0.01, "without a lift the grasp is paid at once, on the table: {grasp} {paid} {rise}");
+    let (grasp, paid, rise) = first_paid(0.02);
+    assert!(paid > grasp && rise >= 0.02, "with a lift of 2 cm: grasp at {grasp}, paid at {paid}, {rise} m up");
+}
+
 /// `rl.end_on_failure`: a mug knocked over ends the episode as a terminal
 /// state; an upright one, or the option off, goes on.
 #[test]

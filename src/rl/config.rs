@@ -142,6 +142,13 @@ pub struct RewardConfig {
     /// a latch at the first step pays as a grasp for the rest of the episode.
     #[serde(default = "one_step")]
     pub latch_after: usize,
+    /// Metres the task's object must be above its starting height for the
+    /// sub-goal to count (and the latch to engage); 0, the paper's reading,
+    /// counts the grasp alone. The flow is 2-D: a mug slid along the table
+    /// away from the camera moves up the image as a lifted one does, and a
+    /// UR5 policy learned to drag it instead of lifting it (rl-pick-n-place.md).
+    #[serde(default)]
+    pub subgoal_lift: f64,
 }
 
 fn yes() -> bool {
@@ -401,6 +408,9 @@ impl RlConfig {
         if r.latch_after == 0 {
             bail!("rl.reward_params.latch_after: expected at least 1 environment step, got 0");
         }
+        if !(r.subgoal_lift >= 0.0 && r.subgoal_lift < 1.0) {
+            bail!("rl.reward_params.subgoal_lift: expected a height in metres in [0, 1), got {}", r.subgoal_lift);
+        }
         if !(r.reach >= 0.0) {
             bail!("rl.reward_params.reach: expected a non-negative weight, got {}", r.reach);
         }
@@ -484,5 +494,17 @@ mod tests {
         assert!((c.stddev(1000) - 0.1).abs() < 1e-12);
         assert!((c.stddev(50_000) - 0.1).abs() < 1e-12, "it holds at the end value");
         assert!((1..1000).all(|s| c.stddev(s) < c.stddev(s - 1)), "it falls every step");
+    }
+
+    #[test]
+    fn a_subgoal_lift_must_be_a_height_in_metres() {
+        let mut c = Config::quickstart().rl;
+        for bad in [-0.01, 1.5, f64::NAN] {
+            c.reward_params.subgoal_lift = bad;
+            let err = c.validate().unwrap_err().to_string();
+            assert!(err.contains("rl.reward_params.subgoal_lift") && err.contains("metres"), "{err}");
+        }
+        c.reward_params.subgoal_lift = 0.02;
+        c.validate().unwrap();
     }
 }

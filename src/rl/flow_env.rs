@@ -128,6 +128,8 @@ pub struct FlowEnv {
     /// it has held `reward_params.latch_after` of them (the reward's latch).
     subgoal_run: usize,
     latched: bool,
+    /// The task's first object's height at the reset (`reward_params.subgoal_lift`).
+    object_start_z: f64,
     action_dim: usize,
     /// A second environment for the `expert` flow source's rollouts and
     /// for the expert's episode lengths of `demo_resets`.
@@ -210,6 +212,7 @@ impl FlowEnv {
             subgoal_seen: false,
             subgoal_run: 0,
             latched: false,
+            object_start_z: 0.0,
             action_dim,
             expert_env: None,
             demo_steps: HashMap::new(),
@@ -355,7 +358,7 @@ impl FlowEnv {
             self.note_grip(&action);
             let info = self.env.step(&action)?;
             self.steps += 1;
-            self.tick(info.phase.subgoal);
+            self.tick(self.subgoal_for_reward(info.phase.subgoal));
             self.now = self.tracked(Some(&self.now));
         }
         Ok((self.observe()?, steps))
@@ -366,6 +369,18 @@ impl FlowEnv {
         if let Some(&g) = action.last() {
             self.grip_command = if g > 0.0 { 1.0 } else { -1.0 };
         }
+    }
+
+    /// The task's first object's height now (0 for a task without objects).
+    fn object_z(&self) -> f64 {
+        self.env.task().object_bodies().first().map_or(0.0, |&b| self.env.world().body_pos(b)[2])
+    }
+
+    /// Whether the sub-goal holds for the reward: the task's test, and with
+    /// `reward_params.subgoal_lift` the object that far above its start.
+    fn subgoal_for_reward(&self, task_subgoal: bool) -> bool {
+        let lift = self.cfg.reward_params.subgoal_lift;
+        task_subgoal && (lift == 0.0 || self.object_z() - self.object_start_z >= lift)
     }
 
     /// Moves the flow's clock and the sub-goal's latch on by one environment step (see `FlowClock`).
@@ -382,6 +397,7 @@ impl FlowEnv {
     /// `noise_seed` draws the noise on the generated flow (when configured).
     pub fn reset(&mut self, seed: u64, noise_seed: u64) -> Result<Obs> {
         self.env.reset(seed)?;
+        self.object_start_z = self.object_z();
         self.steps = 0;
         self.clock = 0;
         self.subgoal_seen = false;
@@ -606,7 +622,7 @@ impl FlowEnv {
             let info = self.env.step(&full)?;
             after(&mut self.env, &full, &info)?;
             self.steps += 1;
-            self.tick(info.phase.subgoal);
+            self.tick(self.subgoal_for_reward(info.phase.subgoal));
             let last_inner = k + 1 == self.cfg.action_repeat || self.steps >= self.cfg.episode_steps;
             if self.learned.is_none() {
                 self.now = self.tracked(Some(&self.now));
@@ -621,7 +637,7 @@ impl FlowEnv {
             let opening = if self.cfg.reward_params.reach_open { self.env.robot().gripper_opening(self.env.world()) } else { 1.0 };
             let mut phase = self.with_release_test(info.phase);
             success |= phase.success;
-            phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.latched;
+            phase.subgoal = self.subgoal_for_reward(phase.subgoal) || (self.cfg.reward_params.latch_subgoal && self.latched);
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
             if self.cfg.end_on_failure && info.failed && !phase.success {
                 terminal = true;

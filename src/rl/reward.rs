@@ -102,7 +102,7 @@ mod tests {
     use super::*;
 
     fn params() -> RewardConfig {
-        RewardConfig { alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0, reach_open: false, reach: 1.0, latch_subgoal: true, latch_after: 1 }
+        RewardConfig { alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.01, success: 1.0, reach_open: false, reach: 1.0, latch_subgoal: true, latch_after: 1, subgoal_lift: 0.0 }
     }
 
     #[test]
