@@ -88,7 +88,7 @@ rl:
   tracker_checkpoint: null
   image_size: 480
   pixels_size: 84
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 1.0, reach: 1.0, latch_subgoal: true, latch_after: 1}   # reach: the reaching term's weight (1: the paper's)
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.25, success: 1.0, reach: 1.0, latch_subgoal: true, latch_after: 1, subgoal_lift: 0.0}   # reach: the reaching term's weight (1: the paper's)
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99           # Table 1 from here on
   nstep: 3

@@ -104,7 +104,8 @@ rl:
   # shaped step (alpha + beta), so releasing the mug on the plate was barely worth it.
   # latch_subgoal: after the grasp, alpha + beta R_delta for the rest of the episode, also after a release (the paper's phases).
   # latch_after: environment steps of unbroken grasp before the latch engages (1: the first, the paper's reading).
-  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.1, success: 2.0, reach_open: false, reach: 1.0, latch_subgoal: true, latch_after: 1}
+  # subgoal_lift: metres the object must rise before the sub-goal counts (0: the grasp alone, the paper's reading).
+  reward_params: {alpha: 0.25, beta: 0.75, tau: 10.0, c: 0.1, success: 2.0, reach_open: false, reach: 1.0, latch_subgoal: true, latch_after: 1, subgoal_lift: 0.0}
   noise: {gauss: 0.0, drift: 0.0, base_px_480: 5.0}
   discount: 0.99
   nstep: 3
