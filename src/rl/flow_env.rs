@@ -622,7 +622,8 @@ impl FlowEnv {
             let info = self.env.step(&full)?;
             after(&mut self.env, &full, &info)?;
             self.steps += 1;
-            self.tick(self.subgoal_for_reward(info.phase.subgoal));
+            let subgoal = self.subgoal_for_reward(info.phase.subgoal);
+            self.tick(subgoal);
             let last_inner = k + 1 == self.cfg.action_repeat || self.steps >= self.cfg.episode_steps;
             if self.learned.is_none() {
                 self.now = self.tracked(Some(&self.now));
@@ -637,7 +638,7 @@ impl FlowEnv {
             let opening = if self.cfg.reward_params.reach_open { self.env.robot().gripper_opening(self.env.world()) } else { 1.0 };
             let mut phase = self.with_release_test(info.phase);
             success |= phase.success;
-            phase.subgoal = self.subgoal_for_reward(phase.subgoal) || (self.cfg.reward_params.latch_subgoal && self.latched);
+            phase.subgoal = subgoal || (self.cfg.reward_params.latch_subgoal && self.latched);
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
             if self.cfg.end_on_failure && info.failed && !phase.success {
                 terminal = true;
