@@ -917,7 +917,8 @@ fn a_latched_subgoal_keeps_paying_after_the_release() {
 /// the step it first holds, the mug still on the table.
 #[test]
 fn a_subgoal_with_a_lift_is_paid_only_once_the_mug_is_off_the_table() {
-    // (the first step the task's grasp holds, the first step the sub-goal is paid, the mug's rise then)
+    // (the first step the task's grasp holds, the first step the sub-goal is paid, the mug's rise then,
+    // and whether `FlowEnv::phase`, which eval's outcomes read, had the sub-goal at each of those two steps)
     let first_paid = |lift: f64| {
         let mut env = expert_flow_env_with(|c| c.reward_params.subgoal_lift = lift);
         env.reset(7, 0).unwrap();
@@ -929,18 +930,21 @@ fn a_subgoal_with_a_lift_is_paid_only_once_the_mug_is_off_the_table() {
             let a: Vec<f32> = env.env.expert_action(expert.as_mut()).into_iter().map(|v| v as f32).collect();
             let out = env.step(&a).unwrap();
             if env.env.phase().subgoal && grasped.is_none() {
-                grasped = Some(step);
+                grasped = Some((step, env.phase().subgoal));
             }
             if out.terms.subgoal > 0.0 {
-                return (grasped.expect("paid before the grasp"), step, env.env.world().body_pos(mug)[2] - start_z);
+                let (grasp, read_at_grasp) = grasped.expect("paid before the grasp");
+                return (grasp, step, env.env.world().body_pos(mug)[2] - start_z, read_at_grasp, env.phase().subgoal);
             }
         }
         panic!("the expert's sub-goal was never paid with a lift of {lift} m");
     };
-    let (grasp, paid, rise) = first_paid(0.0);
+    let (grasp, paid, rise, read_at_grasp, read_when_paid) = first_paid(0.0);
     assert!(grasp == paid && rise < 0.01, "without a lift the grasp is paid at once, on the table: {grasp} {paid} {rise}");
-    let (grasp, paid, rise) = first_paid(0.02);
+    assert!(read_at_grasp && read_when_paid, "without a lift eval reads the task's grasp");
+    let (grasp, paid, rise, read_at_grasp, read_when_paid) = first_paid(0.02);
     assert!(paid > grasp && rise >= 0.02, "with a lift of 2 cm: grasp at {grasp}, paid at {paid}, {rise} m up");
+    assert!(!read_at_grasp && read_when_paid, "eval reads the sub-goal as the reward pays it: a mug grasped on the table has not reached it");
 }
 
 /// `rl.end_on_failure`: a mug knocked over ends the episode as a terminal

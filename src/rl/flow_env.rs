@@ -495,9 +495,14 @@ impl FlowEnv {
         self.subgoal_seen
     }
 
-    /// The task's phase now, complete only once released with `rl.require_release`.
+    /// The task's phase now as the reward reads it: complete only once
+    /// released with `rl.require_release`, and the sub-goal only once
+    /// lifted with `reward_params.subgoal_lift` (so eval's "held it to the
+    /// end" means what the reward paid).
     pub fn phase(&self) -> Phase {
-        self.with_release_test(self.env.phase())
+        let mut phase = self.with_release_test(self.env.phase());
+        phase.subgoal = self.subgoal_for_reward(phase.subgoal);
+        phase
     }
 
     /// `phase` (read now), complete only once released with `rl.require_release`.
