@@ -260,6 +260,22 @@ mod tests {
     }
 
     #[test]
+    fn the_long_pick_n_place_config_is_the_quickstart_with_the_papers_learner_for_longer() {
+        let long = Config::load(Some(&configs().join("pick-n-place-1m.yaml"))).unwrap();
+        let quickstart = Config::quickstart();
+        assert_eq!((long.rl.frames, long.rl.demo_episodes, long.rl.eval_every, long.rl.checkpoint_every), (1_000_000, 0, 25_000, 25_000));
+        // Nothing else differs from the quickstart: the flow model, the reward and the rest of the learner are its own.
+        let rl = crate::rl::RlConfig {
+            frames: quickstart.rl.frames,
+            demo_episodes: quickstart.rl.demo_episodes,
+            eval_every: quickstart.rl.eval_every,
+            checkpoint_every: quickstart.rl.checkpoint_every,
+            ..long.rl.clone()
+        };
+        assert_eq!(Config { rl, ..long.clone() }, quickstart);
+    }
+
+    #[test]
     fn a_derived_config_names_its_file_and_key_when_wrong() {
         let dir = tempfile::tempdir().unwrap();
         let write = |name: &str, text: &str| {

@@ -1,0 +1,15 @@
+# The paper's learner on UR5 pick-n-place to 1,000,000 frames, the runs of
+# docs/results/rl-pick-n-place.md: no expert episodes in the replay, the
+# paper's resets, an evaluation and a checkpoint every 25,000 frames;
+# everything else the quickstart's. About an hour per run on 2 CPU cores.
+#   genflow train-rl --config configs/pick-n-place-1m.yaml --flow-checkpoint FLOW --seed S --out RUN
+# Held-out over 60 episodes, seeds 0-3: 85 / 88 / 2 / 87% (sparse: 3 / 15 / 15 / 0%;
+# seed 0 with an earlier build's flow model). With `--set
+# rl.reward_params.subgoal_lift=0.02` (the sub-goal once the mug is 2 cm up, an
+# option): 30 / 87 / 55 / 70%.
+base: quickstart
+set:
+  rl.frames: 1000000
+  rl.demo_episodes: 0
+  rl.eval_every: 25000
+  rl.checkpoint_every: 25000
