@@ -260,16 +260,18 @@ mod tests {
     }
 
     #[test]
-    fn the_long_pick_n_place_config_is_the_quickstart_with_the_papers_learner_for_longer() {
+    fn the_long_pick_n_place_config_changes_only_the_frames_the_schedule_the_expert_episodes_and_the_lift() {
         let long = Config::load(Some(&configs().join("pick-n-place-1m.yaml"))).unwrap();
         let quickstart = Config::quickstart();
         assert_eq!((long.rl.frames, long.rl.demo_episodes, long.rl.eval_every, long.rl.checkpoint_every), (1_000_000, 0, 25_000, 25_000));
-        // Nothing else differs from the quickstart: the flow model, the reward and the rest of the learner are its own.
+        assert_eq!(long.rl.reward_params.subgoal_lift, 0.02, "its one departure from the paper");
+        // Nothing else differs from the quickstart: the flow model and the rest of the learner are its own.
         let rl = crate::rl::RlConfig {
             frames: quickstart.rl.frames,
             demo_episodes: quickstart.rl.demo_episodes,
             eval_every: quickstart.rl.eval_every,
             checkpoint_every: quickstart.rl.checkpoint_every,
+            reward_params: crate::rl::RewardConfig { subgoal_lift: quickstart.rl.reward_params.subgoal_lift, ..long.rl.reward_params.clone() },
             ..long.rl.clone()
         };
         assert_eq!(Config { rl, ..long.clone() }, quickstart);
