@@ -500,14 +500,13 @@ impl FlowEnv {
     /// lifted with `reward_params.subgoal_lift` (so eval's "held it to the
     /// end" means what the reward paid).
     pub fn phase(&self) -> Phase {
-        let mut phase = self.with_release_test(self.env.phase());
-        phase.subgoal = self.subgoal_for_reward(phase.subgoal);
-        phase
+        self.as_paid(self.env.phase())
     }
 
-    /// `phase` (read now), complete only once released with `rl.require_release`.
-    fn with_release_test(&self, mut phase: Phase) -> Phase {
+    /// The task's `phase` (read now) with the release test and the lift of `phase` applied.
+    fn as_paid(&self, mut phase: Phase) -> Phase {
         phase.success &= !self.cfg.require_release || self.env.released();
+        phase.subgoal = self.subgoal_for_reward(phase.subgoal);
         phase
     }
 
@@ -627,8 +626,8 @@ impl FlowEnv {
             let info = self.env.step(&full)?;
             after(&mut self.env, &full, &info)?;
             self.steps += 1;
-            let subgoal = self.subgoal_for_reward(info.phase.subgoal);
-            self.tick(subgoal);
+            let mut phase = self.as_paid(info.phase);
+            self.tick(phase.subgoal);
             let last_inner = k + 1 == self.cfg.action_repeat || self.steps >= self.cfg.episode_steps;
             if self.learned.is_none() {
                 self.now = self.tracked(Some(&self.now));
@@ -641,9 +640,8 @@ impl FlowEnv {
             };
             // The opening only matters to the reaching term with `reach_open`.
             let opening = if self.cfg.reward_params.reach_open { self.env.robot().gripper_opening(self.env.world()) } else { 1.0 };
-            let mut phase = self.with_release_test(info.phase);
             success |= phase.success;
-            phase.subgoal = subgoal || (self.cfg.reward_params.latch_subgoal && self.latched);
+            phase.subgoal |= self.cfg.reward_params.latch_subgoal && self.latched;
             terms.add(&reward(self.cfg.reward, &self.cfg.reward_params, &phase, match_, opening));
             if self.cfg.end_on_failure && info.failed && !phase.success {
                 terminal = true;
